@@ -1,0 +1,391 @@
+"""The FFN family of MATE: a dense FFN, the Switch (linear) router and the multi-modal cosine MoE (paper §4).
+
+One module, :class:`MoEFFN`, fills the FFN slot of a pre-LN transformer block (``x = x + ffn(ln(x))``; the
+LayerNorm belongs to the block). :class:`MoEConfig` selects the row of the paper's routing ablation (Table 2):
+
+======================  ==========  ===========  =================================================
+Table 2 row             ``router``  ``sub_tokens``  temperature / noise
+======================  ==========  ===========  =================================================
+baseline (ATM FFN)      dense       (ignored)    (ignored)
+Switch-MoE              linear      1            fixed tau = 1, sigma = 0
+Cosine-MoE              cosine      1            fixed tau, sigma = 0
+Cosine-MoE + T/N        cosine      1            learnable tau, sigma > 0
+Multi-Modal MoE         linear      h > 1        fixed tau = 1, sigma = 0
+MATE                    cosine      h > 1        learnable tau, sigma > 0  (the defaults)
+======================  ==========  ===========  =================================================
+
+Math, for an input ``x`` of shape (B, L, d), h = ``sub_tokens``, E = ``num_experts``, k = ``top_k``:
+
+1. §4.1  ``u = x W_mh`` (d x d, only when h > 1), split into S = B*L*h sub-tokens ``s_j`` of size d/h.
+2. §4.2  scores ``s_j W_gate + b_gate`` (linear) or ``cos(s_j, c_e)`` against learnable prototypes ``c_e``
+   (cosine; with ``cosine_projection_dim`` the sub-token is first projected, ``cos(P s_j, c_e)``, as in X-MoE).
+3. §4.3  divide by the temperature tau, add ``N(0, sigma^2)`` noise in training mode only.
+4. Eq. (topk_softmax)  keep the k largest scores, ``G_j = softmax`` over those k.
+5. §4.1  ``y_j = sum_k G_jk FFN_e(s_j)`` with experts d/h -> hidden -> d/h; merge the h sub-tokens back
+   to (B, L, d) and apply ``W_merge`` (d x d, only when h > 1).
+
+Choices the paper leaves open, made here:
+
+* ``W_mh`` has no bias, so it commutes with scaling and the cosine router stays invariant to the scale of
+  each token (§4.2); ``W_merge`` has a bias (as in MH-MoE). The experts are ATM's FFN
+  (Linear -> GELU -> Dropout -> Linear -> Dropout) at width d/h, hidden ``4 * (d // h)`` unless
+  ``expert_hidden_dim`` is set.
+* Prototypes are initialised orthogonal with unit norm (E <= d/h gives E mutually orthogonal experts);
+  the cosine normalises them, so only their direction matters.
+* ``tau = exp(log_tau)`` with ``log_tau`` clamped to ``[log TAU_MIN, log TAU_MAX]`` keeps tau positive and
+  bounded; tau divides the scores of both routers. With ``learnable_temperature=False`` it is a fixed buffer.
+* Top-k then softmax over the kept scores, as the paper's Eq. (topk_softmax) says. With k = 1 that weight
+  is identically 1, so the router then learns only through ``aux_loss``; the default k = 2 lets the task
+  loss reach the router through the softmax of the two kept scores.
+* Capacity (training mode only, so that a frozen model's predictions never depend on what else is in the
+  batch): each expert takes at most ``ceil(capacity_factor * S * k / E)`` assignments per forward call,
+  the group being the whole call (all samples, tokens, sub-tokens and the k choices). Assignments are
+  admitted first-choice before second-choice (GShard), and within one choice rank in sub-token order
+  (batch, then token, then sub-token). An assignment past capacity contributes 0 and the surviving weights
+  are not renormalised (Switch); the residual connection of the block still carries the token.
+* Load scores (§5.3): with ``c_e`` the number of assignments expert e receives, ``p_e = c_e / sum c``,
+  ``load = H(p) / log E = -sum_e p_e log p_e / log E`` (0 log 0 = 0), in [0, 1], 1 = perfectly balanced.
+  ``route_load`` counts the top-k assignments before capacity filtering, ``processed_load`` those that
+  survive it. With E = 1, or when nothing was routed, the load is 1 (nothing is unbalanced).
+* ``aux_loss = aux_loss_coef * E * sum_e f_e P_e + z_loss_coef * mean_j(logsumexp_e logits_j)^2``, with
+  ``f_e = c_e^route / (S k)`` (all k choices, before capacity), ``P_e`` the mean over sub-tokens of the full
+  softmax of the logits the routing used (after tau and noise). The balance term is 1 when balanced.
+* An expert that gets no assignment runs on an empty batch, so every parameter still takes part in the
+  graph (its gradient is zero) and DDP works with or without ``find_unused_parameters``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+ROUTERS = ("dense", "linear", "cosine")
+# Bounds of the temperature tau (§4.3); 1 / TAU_MIN = 100 is Tutel's cap on the cosine logit scale.
+TAU_MIN, TAU_MAX = 0.01, 100.0
+# Hidden activations per chunk of the fused expert FFN (8 MiB in float32: a chunk stays in a core's cache).
+CHUNK_ELEMENTS = 1 << 21
+
+
+@dataclass
+class MoEConfig:
+    """Which FFN a transformer layer uses, and how the MoE routes (paper §4).
+
+    The fields a user most likely changes are ``router``, ``num_experts``, ``top_k`` and ``sub_tokens``.
+
+    Args:
+        router: "dense" (a plain FFN; every other field but ``expert_hidden_dim`` and ``dropout`` is ignored),
+            "linear" (Switch router ``s W_gate + b_gate``) or "cosine" (cosine similarity to prototypes, §4.2).
+        num_experts: E, the number of expert FFNs per MoE layer.
+        top_k: k, the experts each sub-token is sent to. With k = 1 the weight softmax(top-1) is 1 and the
+            router learns only from ``aux_loss``.
+        sub_tokens: h. 1 routes whole tokens; h > 1 is the multi-modal MoE (§4.1): a d x d ``W_mh`` before
+            the split into h sub-tokens of size d / h and a d x d ``W_merge`` after. d must divide by h.
+        expert_hidden_dim: hidden width of each expert; None means ``4 * (d // h)`` (``4 * d`` for "dense").
+        cosine_projection_dim: None routes on the raw sub-token (the paper); an int projects it first with a
+            bias-free linear map P to this width (X-MoE style), and the prototypes live in that space.
+        temperature_init: initial tau (§4.3), in (TAU_MIN, TAU_MAX]. Cosine scores lie in [-1, 1], so
+            tau = 0.5 gives logits in [-2, 2].
+        learnable_temperature: learn tau (MATE's "T"); otherwise it stays at ``temperature_init``.
+        noise_std: sigma of the Gaussian noise added to the scores in training mode (MATE's "N"); 0 disables it.
+        capacity_factor: None or 0 never drops; otherwise each expert admits at most
+            ``ceil(capacity_factor * S * k / E)`` assignments per forward in training mode.
+        aux_loss_coef: weight of the Switch/GShard load-balancing loss ``E * sum_e f_e P_e``.
+        z_loss_coef: weight of the ST-MoE router z-loss ``mean(logsumexp(logits)^2)``. It keeps a linear
+            router's logits small; the cosine router's logits are bounded by 1 / tau already, hence 0 by default.
+        layers: indices of the transformer layers whose FFN is the MoE (negative counts from the end, as
+            in Python); None means every layer. The others get a dense FFN of width ``4 * d``.
+        dropout: dropout inside each expert FFN (and the dense FFN), after the activation and at the output.
+    """
+
+    router: str = "cosine"
+    num_experts: int = 4
+    top_k: int = 2
+    sub_tokens: int = 8
+    expert_hidden_dim: int | None = None
+    cosine_projection_dim: int | None = None
+    temperature_init: float = 0.5
+    learnable_temperature: bool = True
+    noise_std: float = 0.1
+    capacity_factor: float | None = 1.25
+    aux_loss_coef: float = 0.01
+    z_loss_coef: float = 0.0
+    layers: list[int] | None = None
+    dropout: float = 0.0
+
+    def __post_init__(self):
+        def require(ok: bool, name: str, why: str):
+            if not ok:
+                raise ValueError(f"MoEConfig.{name}={getattr(self, name)!r}: {why}")
+
+        require(self.router in ROUTERS, "router", f"must be one of {ROUTERS}")
+        require(self.expert_hidden_dim is None or self.expert_hidden_dim >= 1, "expert_hidden_dim", "must be >= 1")
+        require(0.0 <= self.dropout < 1.0, "dropout", "must be in [0, 1)")
+        require(self.layers is None or all(isinstance(i, int) for i in self.layers), "layers", "must be ints")
+        if self.router == "dense":
+            return
+        require(self.num_experts >= 1, "num_experts", "must be >= 1")
+        require(self.top_k >= 1, "top_k", "must be >= 1")
+        require(self.top_k <= self.num_experts, "top_k", f"must be <= num_experts={self.num_experts}")
+        require(self.sub_tokens >= 1, "sub_tokens", "must be >= 1")
+        require(self.cosine_projection_dim is None or self.cosine_projection_dim >= 1, "cosine_projection_dim",
+                "must be None or >= 1")
+        require(TAU_MIN < self.temperature_init <= TAU_MAX, "temperature_init", f"must be in ({TAU_MIN}, {TAU_MAX}]")
+        require(self.noise_std >= 0.0, "noise_std", "must be >= 0")
+        require(self.capacity_factor is None or self.capacity_factor >= 0.0, "capacity_factor",
+                "must be None (never drop), 0 (never drop) or > 0")
+        require(self.aux_loss_coef >= 0.0, "aux_loss_coef", "must be >= 0")
+        require(self.z_loss_coef >= 0.0, "z_loss_coef", "must be >= 0")
+
+    def uses_moe(self, layer_index: int, depth: int) -> bool:
+        """Whether layer ``layer_index`` of a ``depth``-layer transformer routes (False for every layer if dense)."""
+        if self.layers is not None and not all(-depth <= i < depth for i in self.layers):
+            raise ValueError(f"MoEConfig.layers={self.layers}: every index must lie in [-{depth}, {depth})")
+        in_layers = self.layers is None or layer_index in {i % depth for i in self.layers}
+        return self.router != "dense" and in_layers
+
+    def layer_config(self, layer_index: int, depth: int) -> MoEConfig:
+        """The config for one layer: this one where it routes, else a dense FFN of width 4 d with the same dropout."""
+        if self.router == "dense" or self.uses_moe(layer_index, depth):
+            return self
+        return replace(self, router="dense", expert_hidden_dim=None)
+
+
+@dataclass
+class Routing:
+    """What one MoE forward routed; every tensor is detached. ``aux_loss`` keeps its graph, to add to the loss."""
+
+    expert_index: torch.Tensor  # (B, L, h, k) long: the chosen experts of each sub-token, best first
+    weights: torch.Tensor  # (B, L, h, k): G, the top-k softmax weights
+    kept: torch.Tensor  # (B, L, h, k) bool: the assignment survived capacity filtering
+    route_counts: list[int]  # per expert, assignments before capacity filtering
+    processed_counts: list[int]  # per expert, assignments after capacity filtering
+    capacity: int | None  # per-expert capacity of this call; None = nothing could be dropped
+    route_load: float  # H(p)/log E of route_counts (module docstring)
+    processed_load: float  # H(p)/log E of processed_counts
+    dropped_fraction: float  # 1 - sum(processed_counts) / sum(route_counts)
+    aux_loss: torch.Tensor  # scalar: aux_loss_coef * balance + z_loss_coef * z
+
+
+def normalized_entropy(counts: list[int]) -> float:
+    """H(p)/log E of the distribution ``p = counts / sum(counts)``; 1 when E = 1 or nothing was counted (§5.3)."""
+    total = sum(counts)
+    if len(counts) < 2 or total == 0:
+        return 1.0
+    entropy = -sum(c / total * math.log(c / total) for c in counts if c > 0)
+    return entropy / math.log(len(counts))
+
+
+def feed_forward(dim: int, hidden: int, dropout: float) -> nn.Sequential:
+    """ATM's FFN: Linear -> GELU -> Dropout -> Linear -> Dropout."""
+    return nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(hidden, dim), nn.Dropout(dropout))
+
+
+def _linear_init(*shape: int, fan_in: int) -> nn.Parameter:
+    """A parameter initialised as ``nn.Linear`` does: U(-1/sqrt(fan_in), 1/sqrt(fan_in))."""
+    bound = fan_in**-0.5
+    return nn.Parameter(torch.empty(shape).uniform_(-bound, bound))
+
+
+def _chunks(counts: list[int], rows: int):
+    """(expert, start, end) row ranges of the expert-grouped assignments, at most ``rows`` rows each."""
+    start = 0
+    for e, n in enumerate(counts):
+        for a in range(start, start + n, rows):
+            yield e, a, min(a + rows, start + n)
+        start += n
+
+
+class _GroupedExpertFFN(torch.autograd.Function):
+    """``y = index_add_j(G_a * FFN_e(a)(s[token_a]))`` over expert-grouped assignments a (§4.1), fused.
+
+    The assignments arrive sorted by expert (``counts`` rows each). Each expert runs only on its own rows,
+    in chunks small enough that the hidden activations stay in cache; gather, both layers, the GELU, the
+    dropout, the weighting and the scatter-add happen chunk by chunk. Backward reuses the saved
+    pre-activations and expert outputs and recomputes the GELU, chunk by chunk as well. Compared with
+    chaining autograd ops this keeps the (assignments x hidden) tensors out of memory traffic, which is what
+    makes narrow sub-token experts slow on a CPU.
+    """
+
+    @staticmethod
+    def forward(ctx, s, token, gate, w1, b1, w2, b2, counts: list[int], dropout: float, chunk_rows: int):
+        # s (S, d/h); token, gate (A,); w1 (E, H, d/h), b1 (E, H), w2 (E, d/h, H), b2 (E, d/h)
+        A, H = token.shape[0], w1.shape[1]
+        y = torch.zeros_like(s)
+        expert_out = s.new_empty(A, s.shape[1])  # (A, d/h) FFN_e(s_j), kept for the gradient of G
+        pre_act = s.new_empty(A, H)  # (A, H) kept for backward
+        keep = torch.empty(A, H, dtype=torch.bool, device=s.device) if dropout > 0 else None
+        for e, a, b in _chunks(counts, chunk_rows):
+            rows = token[a:b]
+            hidden = torch.addmm(b1[e], s.index_select(0, rows), w1[e].t(), out=pre_act[a:b])
+            act = F.gelu(hidden)
+            if keep is not None:
+                keep[a:b] = torch.rand_like(act) >= dropout
+                act.mul_(keep[a:b]).div_(1 - dropout)
+            torch.addmm(b2[e], act, w2[e].t(), out=expert_out[a:b])
+            y.index_add_(0, rows, expert_out[a:b] * gate[a:b, None])
+        ctx.save_for_backward(s, token, gate, w1, w2, expert_out, pre_act, keep)
+        ctx.counts, ctx.dropout, ctx.chunk_rows = counts, dropout, chunk_rows
+        return y
+
+    @staticmethod
+    def backward(ctx, grad_y):
+        s, token, gate, w1, w2, expert_out, pre_act, keep = ctx.saved_tensors
+        grads = [torch.zeros_like(t) for t in (s, gate, w1, w2)]
+        grad_s, grad_gate, grad_w1, grad_w2 = grads
+        grad_b1 = w1.new_zeros(w1.shape[:2])
+        grad_b2 = w2.new_zeros(w2.shape[:2])
+        for e, a, b in _chunks(ctx.counts, ctx.chunk_rows):
+            rows = token[a:b]
+            grad_out = grad_y.index_select(0, rows)  # (n, d/h) dL/d(G * FFN_e)
+            grad_gate[a:b] = (grad_out * expert_out[a:b]).sum(-1)
+            grad_out.mul_(gate[a:b, None])  # dL/dFFN_e
+            hidden = pre_act[a:b]
+            act = F.gelu(hidden)
+            if keep is not None:
+                act.mul_(keep[a:b]).div_(1 - ctx.dropout)
+            grad_b2[e] += grad_out.sum(0)
+            grad_w2[e].addmm_(grad_out.t(), act)
+            grad_act = grad_out @ w2[e]  # (n, H)
+            if keep is not None:
+                grad_act.mul_(keep[a:b]).div_(1 - ctx.dropout)
+            grad_hidden = torch.ops.aten.gelu_backward(grad_act, hidden)
+            grad_b1[e] += grad_hidden.sum(0)
+            grad_w1[e].addmm_(grad_hidden.t(), s.index_select(0, rows))
+            grad_s.index_add_(0, rows, grad_hidden @ w1[e])
+        return grad_s, None, grad_gate, grad_w1, grad_b1, grad_w2, grad_b2, None, None, None
+
+
+class MoEFFN(nn.Module):
+    """The FFN sublayer: ``forward(x[B, L, dim]) -> [B, L, dim]``; a routed forward sets ``last_routing``.
+
+    With ``router="dense"`` it is a plain FFN and ``last_routing`` stays None, so a model sums
+    ``ffn.last_routing.aux_loss`` (and averages the loads) over the layers where it is not None.
+    """
+
+    def __init__(self, dim: int, config: MoEConfig):
+        super().__init__()
+        self.config = config
+        self.last_routing: Routing | None = None
+        if config.router == "dense":
+            self.ffn = feed_forward(dim, config.expert_hidden_dim or 4 * dim, config.dropout)
+            return
+        h, E = config.sub_tokens, config.num_experts
+        if dim % h != 0:
+            raise ValueError(f"MoEConfig.sub_tokens={h} must divide the model width dim={dim}")
+        self.sub_dim = d_s = dim // h
+        hidden = config.expert_hidden_dim or 4 * d_s
+        if h > 1:
+            self.W_mh = nn.Linear(dim, dim, bias=False)  # §4.1 projection into the diversified latent space
+            self.W_merge = nn.Linear(dim, dim)  # §4.1 refinement after merging the sub-tokens
+        if config.router == "linear":
+            self.W_gate = nn.Linear(d_s, E)  # §4.2 s W_gate + b_gate
+        else:
+            route_dim = config.cosine_projection_dim or d_s
+            self.P = nn.Linear(d_s, route_dim, bias=False) if config.cosine_projection_dim else None
+            self.prototypes = nn.Parameter(nn.init.orthogonal_(torch.empty(E, route_dim)))  # §4.2 c_e
+        log_tau = torch.tensor(math.log(config.temperature_init))
+        if config.learnable_temperature:
+            self.log_tau = nn.Parameter(log_tau)
+        else:
+            self.register_buffer("log_tau", log_tau)
+        # The E experts FFN_e: d/h -> hidden -> d/h, stacked along the first axis.
+        self.expert_w1 = _linear_init(E, hidden, d_s, fan_in=d_s)
+        self.expert_b1 = _linear_init(E, hidden, fan_in=d_s)
+        self.expert_w2 = _linear_init(E, d_s, hidden, fan_in=hidden)
+        self.expert_b2 = _linear_init(E, d_s, fan_in=hidden)
+        self.dropout = nn.Dropout(config.dropout)
+
+    @property
+    def tau(self) -> torch.Tensor:
+        """The routing temperature, kept in [TAU_MIN, TAU_MAX] (§4.3)."""
+        return self.log_tau.clamp(math.log(TAU_MIN), math.log(TAU_MAX)).exp()
+
+    def route_logits(self, s: torch.Tensor) -> torch.Tensor:
+        """Routing logits of sub-tokens ``s`` (S, d/h) -> (S, E): scores / tau, plus noise when training."""
+        if self.config.router == "linear":
+            scores = self.W_gate(s)  # §4.2 Switch router
+        else:
+            q = self.P(s) if self.P is not None else s
+            # §4.2 cos(q, c_e); dividing the (S, E) products by |q| is cheaper than normalising q itself
+            q_norm = torch.linalg.vector_norm(q, dim=-1, keepdim=True).clamp_min(1e-12)
+            scores = q @ F.normalize(self.prototypes, dim=-1).t() / q_norm
+        logits = scores / self.tau  # §4.3 s' = s / tau
+        if self.training and self.config.noise_std > 0:
+            logits = logits + self.config.noise_std * torch.randn_like(logits)  # §4.3 s~ = s' + N(0, sigma^2)
+        return logits
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.config.router == "dense":
+            return self.ffn(x)
+        B, L, dim = x.shape
+        h, k = self.config.sub_tokens, self.config.top_k
+        u = self.W_mh(x) if h > 1 else x  # (B, L, d)
+        s = u.reshape(B * L * h, self.sub_dim)  # (S, d/h): sub-token j of token i is row i*h + j
+        logits = self.route_logits(s)  # (S, E)
+        top_logits, expert_index = logits.topk(k, dim=-1)  # (S, k), k distinct experts per sub-token
+        weights = top_logits.softmax(dim=-1)  # (S, k) Eq. (topk_softmax)
+        y, kept, route_counts, processed_counts, capacity = self._dispatch(s, expert_index, weights)
+        out = y.reshape(B, L, dim)  # merge the h sub-tokens
+        if h > 1:
+            out = self.W_merge(out)
+        total = sum(route_counts)
+        self.last_routing = Routing(
+            expert_index=expert_index.detach().reshape(B, L, h, k),
+            weights=weights.detach().reshape(B, L, h, k),
+            kept=kept.reshape(B, L, h, k),
+            route_counts=route_counts,
+            processed_counts=processed_counts,
+            capacity=capacity,
+            route_load=normalized_entropy(route_counts),
+            processed_load=normalized_entropy(processed_counts),
+            dropped_fraction=1.0 - sum(processed_counts) / total if total else 0.0,
+            aux_loss=self._aux_loss(logits, route_counts),
+        )
+        return self.dropout(out)
+
+    def _dispatch(self, s: torch.Tensor, expert_index: torch.Tensor, weights: torch.Tensor):
+        """Group the assignments by expert, drop those past capacity, run the experts and combine (§4.1)."""
+        S, k = expert_index.shape
+        E = self.config.num_experts
+        flat_expert = expert_index.t().reshape(-1)  # (k*S,) choice-major: assignment a = rank * S + j
+        order = torch.argsort(flat_expert, stable=True)  # grouped by expert, then by (rank, j): the admission order
+        route_counts = torch.bincount(flat_expert, minlength=E).tolist()  # the one host sync per forward
+        capacity = self._capacity(S * k)
+        if capacity is None:
+            processed_counts, admitted = route_counts, order
+        else:
+            processed_counts = [min(c, capacity) for c in route_counts]
+            starts = [sum(route_counts[:e]) for e in range(E)]
+            admitted = torch.cat([order[st : st + n] for st, n in zip(starts, processed_counts)])
+        token = admitted % S  # (A,) the sub-token of each admitted assignment
+        gate = weights.t().reshape(-1).index_select(0, admitted)  # (A,) its weight G_jk
+        chunk_rows = max(1, CHUNK_ELEMENTS // self.expert_w1.shape[1])
+        dropout = self.config.dropout if self.training else 0.0
+        y = _GroupedExpertFFN.apply(s, token, gate, self.expert_w1, self.expert_b1, self.expert_w2,
+                                    self.expert_b2, processed_counts, dropout, chunk_rows)  # (S, d/h)
+        kept = torch.zeros(S * k, dtype=torch.bool, device=s.device)
+        kept[admitted] = True
+        return y, kept.view(k, S).t(), route_counts, processed_counts, capacity
+
+    def _capacity(self, assignments: int) -> int | None:
+        """Per-expert capacity ceil(capacity_factor * S k / E) in training mode; None where nothing is dropped."""
+        factor = self.config.capacity_factor
+        if not self.training or not factor:
+            return None
+        return math.ceil(factor * assignments / self.config.num_experts)
+
+    def _aux_loss(self, logits: torch.Tensor, route_counts: list[int]) -> torch.Tensor:
+        """aux_loss_coef * E sum_e f_e P_e (Switch/GShard) + z_loss_coef * mean(logsumexp(logits)^2) (ST-MoE)."""
+        cfg = self.config
+        aux = logits.new_zeros(())
+        if cfg.aux_loss_coef > 0:
+            f = torch.tensor(route_counts, dtype=logits.dtype, device=logits.device) / max(sum(route_counts), 1)
+            P = logits.softmax(dim=-1).mean(dim=0)  # (E,)
+            aux = aux + cfg.aux_loss_coef * cfg.num_experts * (f * P).sum()
+        if cfg.z_loss_coef > 0:
+            aux = aux + cfg.z_loss_coef * torch.logsumexp(logits, dim=-1).square().mean()
+        return aux

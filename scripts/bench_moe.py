@@ -1,0 +1,142 @@
+"""Forward+backward time of each MoE variant against a dense FFN of equal active FLOPs, at ATM's shape.
+
+The input is ATM's track-transformer batch: x = (64, 193, 384) (batch 64, 193 tokens, d = 384), in training
+mode (noise, capacity and dropout on), with the variants of the paper's Table 2 built from ``MoEConfig``
+defaults (E = 4, k = 2, capacity 1.25) and the fields named in ``VARIANTS``.
+
+FLOP matching. The active multiply-accumulates per token of one forward, counting matrix products only
+(biases, activations, normalisation, softmax, sort and gather are not counted), are
+
+* dense FFN of hidden width H: ``2 d H``;
+* MoE: ``2 d^2`` for ``W_mh`` and ``W_merge`` when h > 1, plus the router on each of the h sub-tokens
+  (``(d/h) E``, or ``(d/h) p + p E`` with a cosine projection of width p), plus the k experts each of the h
+  sub-tokens runs, ``h k 2 (d/h) H_e``, as if capacity dropped nothing.
+
+Each variant is timed against a dense FFN (Linear -> GELU -> Dropout -> Linear -> Dropout) of width
+``H = round(MoE MACs / (2 d))``. The variants and their dense twins are timed in pairs, back to back, in an
+order that rotates every repeat, so that load from other processes hits both sides alike; the table shows
+the medians over the repeats, and each ratio is the median of the per-repeat ratios.
+
+    python scripts/bench_moe.py --out benchmarks/bench_moe.json
+
+The last line printed is ``mate_moe/dense_ffn fwd+bwd ratio: <x>``, <x> being the MATE variant's ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+
+from lerobot_mate.moe import MoEConfig, MoEFFN
+
+# Table 2 rows; fields not named keep the MoEConfig defaults (MATE's).
+FIXED = dict(learnable_temperature=False, temperature_init=1.0, noise_std=0.0)
+VARIANTS = {
+    "dense_ffn": MoEConfig(router="dense"),
+    "switch_moe": MoEConfig(router="linear", sub_tokens=1, z_loss_coef=1e-3, **FIXED),
+    "cosine_moe": MoEConfig(router="cosine", sub_tokens=1, **FIXED),
+    "cosine_moe_tn": MoEConfig(router="cosine", sub_tokens=1),
+    "mm_moe": MoEConfig(router="linear", sub_tokens=8, z_loss_coef=1e-3, **FIXED),
+    "mate_moe": MoEConfig(),
+}
+
+
+def active_macs_per_token(dim: int, cfg: MoEConfig) -> int:
+    """Matrix-product multiply-accumulates per token of one forward (module docstring)."""
+    if cfg.router == "dense":
+        return 2 * dim * (cfg.expert_hidden_dim or 4 * dim)
+    h, E, k = cfg.sub_tokens, cfg.num_experts, cfg.top_k
+    sub = dim // h
+    hidden = cfg.expert_hidden_dim or 4 * sub
+    merge = 2 * dim * dim if h > 1 else 0
+    p = cfg.cosine_projection_dim if cfg.router == "cosine" else None
+    router = h * (sub * p + p * E if p else sub * E)
+    return merge + router + h * k * 2 * sub * hidden
+
+
+def time_fwd_bwd(module: torch.nn.Module, x: torch.Tensor, grad: torch.Tensor) -> float:
+    """Seconds for one forward + backward, the MoE's aux loss included."""
+    module.zero_grad(set_to_none=True)
+    x.grad = None
+    start = time.perf_counter()
+    out = module(x)
+    outputs, grads = [out], [grad]
+    if module.last_routing is not None:
+        outputs.append(module.last_routing.aux_loss)
+        grads.append(torch.ones_like(outputs[-1]))
+    torch.autograd.backward(outputs, grads)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--tokens", type=int, default=193)
+    parser.add_argument("--dim", type=int, default=384)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/bench_moe.json"))
+    args = parser.parse_args()
+
+    torch.manual_seed(0)
+    torch.set_num_threads(args.threads)
+    x = torch.randn(args.batch, args.tokens, args.dim, requires_grad=True)
+    grad = torch.randn_like(x)
+    pairs = {}
+    for name, cfg in VARIANTS.items():
+        macs = active_macs_per_token(args.dim, cfg)
+        hidden = round(macs / (2 * args.dim))
+        twin = MoEConfig(router="dense", expert_hidden_dim=hidden, dropout=cfg.dropout)
+        pairs[name] = (MoEFFN(args.dim, cfg).train(), MoEFFN(args.dim, twin).train(), macs, hidden)
+
+    times = {name: ([], []) for name in pairs}
+    names = list(pairs)
+    for r in range(args.warmup + args.repeats):
+        for i in range(len(names)):
+            name = names[(i + r) % len(names)]  # rotate the order every repeat
+            moe, dense, _, _ = pairs[name]
+            t_moe, t_dense = time_fwd_bwd(moe, x, grad), time_fwd_bwd(dense, x, grad)
+            if r >= args.warmup:
+                times[name][0].append(t_moe)
+                times[name][1].append(t_dense)
+
+    rows = []
+    for name, (moe_t, dense_t) in times.items():
+        _, _, macs, hidden = pairs[name]
+        rows.append(
+            dict(
+                variant=name,
+                config=asdict(VARIANTS[name]),
+                active_mmacs_per_token=macs / 1e6,
+                matched_dense_hidden=hidden,
+                moe_ms=1e3 * statistics.median(moe_t),
+                dense_ms=1e3 * statistics.median(dense_t),
+                ratio=statistics.median(m / d for m, d in zip(moe_t, dense_t)),
+            )
+        )
+    header = f"{'variant':<15}{'MMAC/token':>11}{'dense H':>9}{'moe ms':>9}{'dense ms':>10}{'ratio':>7}"
+    print(f"x = ({args.batch}, {args.tokens}, {args.dim}), {args.threads} threads, torch {torch.__version__}, "
+          f"median of {args.repeats} fwd+bwd after {args.warmup} warm-up")
+    print(header)
+    for row in rows:
+        print(f"{row['variant']:<15}{row['active_mmacs_per_token']:>11.3f}{row['matched_dense_hidden']:>9}"
+              f"{row['moe_ms']:>9.1f}{row['dense_ms']:>10.1f}{row['ratio']:>7.2f}")
+    mate_ratio = next(row["ratio"] for row in rows if row["variant"] == "mate_moe")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(dict(
+        shape=[args.batch, args.tokens, args.dim], threads=args.threads, repeats=args.repeats,
+        warmup=args.warmup, torch=torch.__version__, machine=platform.processor() or platform.machine(),
+        rows=rows, mate_ratio=mate_ratio), indent=2) + "\n")
+    print(f"mate_moe/dense_ffn fwd+bwd ratio: {mate_ratio:.3f}")
+
+
+if __name__ == "__main__":
+    main()
