@@ -200,63 +200,50 @@ def _chunks(counts: list[int], rows: int):
 
 
 class _GroupedExpertFFN(torch.autograd.Function):
-    """``y = index_add_j(G_a * FFN_e(a)(s[token_a]))`` over expert-grouped assignments a (§4.1), fused.
+    """``FFN_e(x_a)`` for rows ``x_a`` already grouped by expert (``counts[e]`` rows each), fused (§4.1).
 
-    The assignments arrive sorted by expert (``counts`` rows each). Each expert runs only on its own rows,
-    in chunks small enough that the hidden activations stay in cache; gather, both layers, the GELU, the
-    dropout, the weighting and the scatter-add happen chunk by chunk. Backward reuses the saved
-    pre-activations and expert outputs and recomputes the GELU, chunk by chunk as well. Compared with
-    chaining autograd ops this keeps the (assignments x hidden) tensors out of memory traffic, which is what
-    makes narrow sub-token experts slow on a CPU.
+    Each expert runs only on its own rows, in chunks of ``chunk_rows`` whose hidden activations stay in
+    cache through the first layer, the GELU, the dropout and the second layer. Nothing of width ``hidden``
+    is kept for backward, which recomputes the first layer chunk by chunk (as activation checkpointing
+    would): chained autograd ops would instead write the (assignments x hidden) activations to memory and
+    read them back several times, which is what makes narrow sub-token experts slow on a CPU. Only the
+    dropout mask is kept, as booleans.
     """
 
     @staticmethod
-    def forward(ctx, s, token, gate, w1, b1, w2, b2, counts: list[int], dropout: float, chunk_rows: int):
-        # s (S, d/h); token, gate (A,); w1 (E, H, d/h), b1 (E, H), w2 (E, d/h, H), b2 (E, d/h)
-        A, H = token.shape[0], w1.shape[1]
-        y = torch.zeros_like(s)
-        expert_out = s.new_empty(A, s.shape[1])  # (A, d/h) FFN_e(s_j), kept for the gradient of G
-        pre_act = s.new_empty(A, H)  # (A, H) kept for backward
-        keep = torch.empty(A, H, dtype=torch.bool, device=s.device) if dropout > 0 else None
+    def forward(ctx, x, w1, b1, w2, b2, counts: list[int], dropout: float, chunk_rows: int):
+        # x (A, d/h); w1 (E, H, d/h), b1 (E, H), w2 (E, d/h, H), b2 (E, d/h)
+        keep = torch.empty(x.shape[0], w1.shape[1], dtype=torch.bool, device=x.device) if dropout > 0 else None
+        out = torch.empty_like(x)  # (A, d/h)
         for e, a, b in _chunks(counts, chunk_rows):
-            rows = token[a:b]
-            hidden = torch.addmm(b1[e], s.index_select(0, rows), w1[e].t(), out=pre_act[a:b])
-            act = F.gelu(hidden)
+            act = F.gelu(torch.addmm(b1[e], x[a:b], w1[e].t()))  # (n, H)
             if keep is not None:
                 keep[a:b] = torch.rand_like(act) >= dropout
                 act.mul_(keep[a:b]).div_(1 - dropout)
-            torch.addmm(b2[e], act, w2[e].t(), out=expert_out[a:b])
-            y.index_add_(0, rows, expert_out[a:b] * gate[a:b, None])
-        ctx.save_for_backward(s, token, gate, w1, w2, expert_out, pre_act, keep)
+            torch.addmm(b2[e], act, w2[e].t(), out=out[a:b])
+        ctx.save_for_backward(x, w1, b1, w2, keep)
         ctx.counts, ctx.dropout, ctx.chunk_rows = counts, dropout, chunk_rows
-        return y
+        return out
 
     @staticmethod
-    def backward(ctx, grad_y):
-        s, token, gate, w1, w2, expert_out, pre_act, keep = ctx.saved_tensors
-        grads = [torch.zeros_like(t) for t in (s, gate, w1, w2)]
-        grad_s, grad_gate, grad_w1, grad_w2 = grads
-        grad_b1 = w1.new_zeros(w1.shape[:2])
-        grad_b2 = w2.new_zeros(w2.shape[:2])
+    def backward(ctx, grad_out):
+        x, w1, b1, w2, keep = ctx.saved_tensors
+        grad_x, grad_w1, grad_w2 = torch.empty_like(x), torch.zeros_like(w1), torch.zeros_like(w2)
+        grad_b1, grad_b2 = torch.zeros_like(b1), w2.new_zeros(w2.shape[:2])
         for e, a, b in _chunks(ctx.counts, ctx.chunk_rows):
-            rows = token[a:b]
-            grad_out = grad_y.index_select(0, rows)  # (n, d/h) dL/d(G * FFN_e)
-            grad_gate[a:b] = (grad_out * expert_out[a:b]).sum(-1)
-            grad_out.mul_(gate[a:b, None])  # dL/dFFN_e
-            hidden = pre_act[a:b]
+            hidden = torch.addmm(b1[e], x[a:b], w1[e].t())  # (n, H), recomputed
             act = F.gelu(hidden)
+            grad_act = grad_out[a:b] @ w2[e]  # (n, H)
             if keep is not None:
                 act.mul_(keep[a:b]).div_(1 - ctx.dropout)
-            grad_b2[e] += grad_out.sum(0)
-            grad_w2[e].addmm_(grad_out.t(), act)
-            grad_act = grad_out @ w2[e]  # (n, H)
-            if keep is not None:
                 grad_act.mul_(keep[a:b]).div_(1 - ctx.dropout)
+            grad_w2[e].addmm_(grad_out[a:b].t(), act)
+            grad_b2[e] += grad_out[a:b].sum(0)
             grad_hidden = torch.ops.aten.gelu_backward(grad_act, hidden)
+            grad_w1[e].addmm_(grad_hidden.t(), x[a:b])
             grad_b1[e] += grad_hidden.sum(0)
-            grad_w1[e].addmm_(grad_hidden.t(), s.index_select(0, rows))
-            grad_s.index_add_(0, rows, grad_hidden @ w1[e])
-        return grad_s, None, grad_gate, grad_w1, grad_b1, grad_w2, grad_b2, None, None, None
+            torch.mm(grad_hidden, w1[e], out=grad_x[a:b])
+        return grad_x, grad_w1, grad_b1, grad_w2, grad_b2, None, None, None
 
 
 class MoEFFN(nn.Module):
@@ -365,8 +352,10 @@ class MoEFFN(nn.Module):
         gate = weights.t().reshape(-1).index_select(0, admitted)  # (A,) its weight G_jk
         chunk_rows = max(1, CHUNK_ELEMENTS // self.expert_w1.shape[1])
         dropout = self.config.dropout if self.training else 0.0
-        y = _GroupedExpertFFN.apply(s, token, gate, self.expert_w1, self.expert_b1, self.expert_w2,
-                                    self.expert_b2, processed_counts, dropout, chunk_rows)  # (S, d/h)
+        expert_out = _GroupedExpertFFN.apply(s.index_select(0, token), self.expert_w1, self.expert_b1,
+                                             self.expert_w2, self.expert_b2, processed_counts, dropout,
+                                             chunk_rows)  # (A, d/h) FFN_e(s_j)
+        y = torch.zeros_like(s).index_add(0, token, expert_out * gate.unsqueeze(-1))  # (S, d/h)
         kept = torch.zeros(S * k, dtype=torch.bool, device=s.device)
         kept[admitted] = True
         return y, kept.view(k, S).t(), route_counts, processed_counts, capacity

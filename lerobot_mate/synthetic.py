@@ -10,10 +10,17 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_mate.policies.mate_track.configuration_mate_track import OBS_TRACK_VIS, OBS_TRACKS
+from lerobot.utils.constants import OBS_IMAGE, OBS_IMAGES
+
+from lerobot_mate.policies.mate_track.configuration_mate_track import track_feature_keys
 
 TASKS = {"slide the squares right": (1.0, 0.3), "slide the squares left": (-1.0, -0.3)}
 SQUARE_COLOURS = np.array([[230, 40, 40], [40, 200, 60], [50, 80, 230]], dtype=np.uint8)
+
+
+def image_key(camera: str) -> str:
+    """Feature key of a camera; "image" is LeRobot's single-camera key ``observation.image``."""
+    return OBS_IMAGE if camera == "image" else f"{OBS_IMAGES}.{camera}"
 
 
 def window_tracks(positions: np.ndarray, visible: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -40,6 +47,7 @@ def make_synthetic_track_dataset(
     episode_length: int = 24,
     image_size: int = 64,
     cameras: tuple[str, ...] = ("front",),
+    state_dim: int = 2,
     pool_size: int = 48,
     horizon: int = 16,
     fps: int = 10,
@@ -47,24 +55,28 @@ def make_synthetic_track_dataset(
 ) -> LeRobotDataset:
     """Write the dataset at ``root`` (which must not exist) and return it.
 
-    Each camera sees the same squares with its own background; the track pool holds points on the
-    squares (they move) and on the background (static), in [0, 1] image coordinates, all visible.
-    ``observation.state`` is the first square's centre and ``action`` its velocity, so stage 2 can
-    train on the same data.
+    Each camera sees the same squares with its own background (camera "image" is stored as LeRobot's
+    single-camera ``observation.image``); the track pool holds points on the squares (they move) and on
+    the background (static), in [0, 1] image coordinates, all visible. ``observation.state`` and
+    ``action`` (``state_dim`` wide) start with the first square's centre and velocity, zero-padded, so
+    stage 2 can train on the same data, also with the shapes of another env (e.g. MetaWorld's 4-D).
     """
+    if state_dim < 2:
+        raise ValueError(f"`state_dim` must be >= 2 (the square's x and y), got {state_dim}.")
     rng = np.random.default_rng(seed)
     features = {
-        "observation.state": {"dtype": "float32", "shape": (2,), "names": ["x", "y"]},
-        "action": {"dtype": "float32", "shape": (2,), "names": ["vx", "vy"]},
+        "observation.state": {"dtype": "float32", "shape": (state_dim,), "names": None},
+        "action": {"dtype": "float32", "shape": (state_dim,), "names": None},
     }
     for cam in cameras:
-        features[f"observation.images.{cam}"] = {
+        features[image_key(cam)] = {
             "dtype": "video",
             "shape": (image_size, image_size, 3),
             "names": ["height", "width", "channels"],
         }
-        features[f"{OBS_TRACKS}.{cam}"] = {"dtype": "float32", "shape": (horizon, pool_size, 2), "names": None}
-        features[f"{OBS_TRACK_VIS}.{cam}"] = {"dtype": "float32", "shape": (horizon, pool_size), "names": None}
+        tracks_key, vis_key = track_feature_keys(image_key(cam))
+        features[tracks_key] = {"dtype": "float32", "shape": (horizon, pool_size, 2), "names": None}
+        features[vis_key] = {"dtype": "float32", "shape": (horizon, pool_size), "names": None}
     dataset = LeRobotDataset.create(repo_id=repo_id, fps=fps, features=features, root=root, use_videos=True)
 
     half = 0.08
@@ -97,14 +109,15 @@ def make_synthetic_track_dataset(
         velocity = np.diff(centres[:, 0], axis=0, append=centres[-1:, 0])
         for t in range(episode_length):
             frame = {
-                "observation.state": centres[t, 0].astype(np.float32),
-                "action": velocity[t].astype(np.float32),
+                "observation.state": np.pad(centres[t, 0], (0, state_dim - 2)),
+                "action": np.pad(velocity[t], (0, state_dim - 2)),
                 "task": task,
             }
             for cam in cameras:
-                frame[f"observation.images.{cam}"] = _render(image_size, centres[t], half, backgrounds[cam])
-                frame[f"{OBS_TRACKS}.{cam}"] = tracks[t].astype(np.float32)
-                frame[f"{OBS_TRACK_VIS}.{cam}"] = vis[t]
+                frame[image_key(cam)] = _render(image_size, centres[t], half, backgrounds[cam])
+                tracks_key, vis_key = track_feature_keys(image_key(cam))
+                frame[tracks_key] = tracks[t].astype(np.float32)
+                frame[vis_key] = vis[t]
             dataset.add_frame(frame)
         dataset.save_episode()
     dataset.finalize()

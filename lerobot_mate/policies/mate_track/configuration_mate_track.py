@@ -6,7 +6,7 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
 from lerobot.optim.optimizers import AdamWConfig
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
-from lerobot.utils.constants import OBS_IMAGES
+from lerobot.utils.constants import OBS_IMAGE, OBS_IMAGES
 
 from lerobot_mate.moe import MoEConfig
 from lerobot_mate.text_encoder import DEFAULT_TEXT_ENCODER
@@ -16,8 +16,19 @@ OBS_TRACK_VIS = "observation.track_vis"
 
 
 def camera_name(image_key: str) -> str:
-    """``observation.images.<camera>`` -> ``<camera>``; the track features use the same suffix."""
-    return image_key.removeprefix(OBS_IMAGES + ".")
+    """Name of a camera in its track features: ``observation.images.<camera>`` -> ``<camera>``, and
+    LeRobot's single-camera ``observation.image`` -> ``img``.
+
+    "image" is spelled "img" because LeRobot's stats code takes every feature whose key contains
+    "image" for a picture and rejects the track stats (e.g. LIBERO's camera ``image2`` -> ``img2``).
+    """
+    suffix = "image" if image_key == OBS_IMAGE else image_key.removeprefix(OBS_IMAGES + ".")
+    return suffix.replace("image", "img")
+
+
+def track_feature_keys(image_key: str) -> tuple[str, str]:
+    """(tracks key, visibility key) of the camera ``image_key``."""
+    return f"{OBS_TRACKS}.{camera_name(image_key)}", f"{OBS_TRACK_VIS}.{camera_name(image_key)}"
 
 
 @dataclass
@@ -174,28 +185,27 @@ class MATETrackConfig(PreTrainedConfig):
                     f"{cfg.image_size} (expected {expected}); set --policy.track_transformer.image_size to "
                     "the dataset's size, or regenerate the dataset at that size."
                 )
-            tracks, vis = self.input_features.get(f"{OBS_TRACKS}.{cam}"), self.input_features.get(
-                f"{OBS_TRACK_VIS}.{cam}"
-            )
+            tracks_key, vis_key = track_feature_keys(key)
+            tracks, vis = self.input_features.get(tracks_key), self.input_features.get(vis_key)
             if tracks is None or vis is None:
                 raise ValueError(
-                    f"The dataset has no `{OBS_TRACKS}.{cam}` / `{OBS_TRACK_VIS}.{cam}` features for camera "
-                    f"`{key}`: label its videos first with `python scripts/annotate_tracks.py`."
+                    f"The dataset has no `{tracks_key}` / `{vis_key}` features for camera `{key}`: label its "
+                    "videos first with `python scripts/annotate_tracks.py`."
                 )
             horizon, pool = tracks.shape[0], tracks.shape[1]
             if len(tracks.shape) != 3 or tracks.shape[2] != 2 or tuple(vis.shape) != (horizon, pool):
                 raise ValueError(
-                    f"`{OBS_TRACKS}.{cam}` must be (T, P, 2) and `{OBS_TRACK_VIS}.{cam}` (T, P); got "
+                    f"`{tracks_key}` must be (T, P, 2) and `{vis_key}` (T, P); got "
                     f"{tuple(tracks.shape)} and {tuple(vis.shape)}."
                 )
             if horizon < cfg.num_track_ts:
                 raise ValueError(
-                    f"`{OBS_TRACKS}.{cam}` covers {horizon} steps but `track_transformer.num_track_ts` is "
+                    f"`{tracks_key}` covers {horizon} steps but `track_transformer.num_track_ts` is "
                     f"{cfg.num_track_ts}."
                 )
             if pool < self.num_track_points:
                 raise ValueError(
-                    f"`{OBS_TRACKS}.{cam}` holds {pool} points per frame, fewer than `num_track_points` "
+                    f"`{tracks_key}` holds {pool} points per frame, fewer than `num_track_points` "
                     f"({self.num_track_points})."
                 )
         cfg.cameras = sorted(camera_name(key) for key in self.image_features)
@@ -203,10 +213,7 @@ class MATETrackConfig(PreTrainedConfig):
     @property
     def track_features(self) -> dict[str, tuple[str, str]]:
         """image key -> (tracks key, visibility key) for every camera."""
-        return {
-            key: (f"{OBS_TRACKS}.{camera_name(key)}", f"{OBS_TRACK_VIS}.{camera_name(key)}")
-            for key in self.image_features
-        }
+        return {key: track_feature_keys(key) for key in self.image_features}
 
     @property
     def observation_delta_indices(self) -> None:

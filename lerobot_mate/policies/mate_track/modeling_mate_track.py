@@ -12,6 +12,7 @@ from einops import rearrange
 from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor, nn
 
+from lerobot_mate.augment import color_jitter, random_shift
 from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig, TrackTransformerConfig
 from lerobot_mate.telemetry import TelemetryLog
 from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING, load_text_encoder
@@ -80,24 +81,13 @@ class MATETrackPolicy(PreTrainedPolicy):
         return images, tracks.float(), vis.float()
 
     def _augment(self, images: Tensor, tracks: Tensor) -> tuple[Tensor, Tensor]:
-        """Random shift (frame and tracks moved together, border replicated) and brightness/contrast."""
+        """Random shift (frame and tracks moved together) and brightness/contrast jitter."""
         cfg = self.config
-        n, _, height, width = images.shape
-        chosen = (torch.rand(n, device=images.device) < cfg.augment_prob).float()
         if cfg.augment_shift > 0:
-            pixels = torch.randint(-cfg.augment_shift, cfg.augment_shift + 1, (n, 2), device=images.device)
-            shift = pixels.float() * chosen[:, None] / torch.tensor([width, height], device=images.device)
-            theta = torch.zeros(n, 2, 3, device=images.device)
-            theta[:, 0, 0] = theta[:, 1, 1] = 1.0
-            theta[:, :, 2] = 2 * shift  # grid_sample samples input at u + t, so content moves by -t
-            grid = F.affine_grid(theta, list(images.shape), align_corners=False)
-            images = F.grid_sample(images, grid, padding_mode="border", align_corners=False)
+            images, shift = random_shift(images, cfg.augment_shift, cfg.augment_prob)
             tracks = tracks - shift[:, None, None, :]
         if cfg.augment_color > 0:
-            jitter = (torch.rand(n, 2, 1, 1, device=images.device) * 2 - 1) * cfg.augment_color * chosen.view(n, 1, 1, 1)
-            brightness, contrast = 1 + jitter[:, :1], 1 + jitter[:, 1:]
-            mean = images.mean(dim=(1, 2, 3), keepdim=True)
-            images = ((images - mean) * contrast + mean * brightness).clamp(0, 1)
+            images = color_jitter(images, cfg.augment_color, cfg.augment_prob)
         return images, tracks
 
     @torch.no_grad()

@@ -13,7 +13,7 @@
 
   World frame = the table-tennis cell: origin on the floor under the table centre, x towards the
   opponent, z up. The gantry's lateral axis (gantry_y) runs along the robot's baseline behind the
-  table; its fore-aft axis (gantry_x) rides on it and carries the arm base 0.70 m above the floor.
+  table; its fore-aft axis (gantry_x) rides on it and carries the arm base 0.62 m above the floor.
 
   Servos: each joint has a position actuator (stiffness kp, no damping) and a velocity actuator
   (damping kv) so the drive computes tau = kp (q_ref - q) + kv (qd_ref - qd), as the Z1's low-level
@@ -70,10 +70,10 @@
         <inertial pos="0 0 0.08" mass="3.0" diaginertia="0.03 0.03 0.02"/>
         <joint name="gantry_x" class="rail" axis="1 0 0" range="-0.3 0.3" actuatorfrcrange="-150 150"/>
         <geom class="gantry_frame" type="box" pos="0 0 0.02" size="0.10 0.10 0.02"/>
-        <geom class="gantry_frame" type="cylinder" pos="0 0 0.15" size="0.05 0.11"/>
+        <geom class="gantry_frame" type="cylinder" pos="0 0 0.11" size="0.05 0.07"/>
 
-        <!-- Z1 base (link00), 0.70 m above the floor. -->
-        <body name="link00" pos="0 0 0.26">
+        <!-- Z1 base (link00), 0.62 m above the floor. -->
+        <body name="link00" pos="0 0 0.18">
           <inertial pos="-0.0033 -0.0001 0.025" mass="0.472" diaginertia="0.00053 0.00042 0.00038"/>
           <geom class="link" type="cylinder" pos="0 0 0.029" size="0.045 0.029"/>
 
@@ -163,7 +163,7 @@
     <!-- Per-joint speed limits (m/s for the rails, rad/s for the arm), in actuator order. The Z1 joints
          are limited to 3.1415 rad/s; the rails to speeds typical of belt-driven linear axes. -->
     <numeric name="max_velocity" data="2.0 2.5 3.1415 3.1415 3.1415 3.1415 3.1415 3.1415"/>
-    <!-- Ready pose: rails centred, Z1 at menagerie's "home" keyframe (paddle face forward, ~1.0 m up). -->
+    <!-- Ready pose: rails centred, Z1 at menagerie's "home" keyframe (paddle face forward, 0.91 m up). -->
     <numeric name="home_position" data="0 0 0 0.785 -0.261 -0.523 0 0"/>
   </custom>
 </mujoco>

@@ -64,9 +64,10 @@
     <geom class="table_leg" pos="-1.2 0.65 0.37"/>
     <geom class="table_leg" pos="-1.2 -0.65 0.37"/>
 
-    <!-- Net: 15.25 cm high, overhanging each side line by 15.25 cm. -->
-    <geom name="net" class="scene" type="box" pos="0 0 0.83625" size="0.004 0.915 0.07625" rgba="0.9 0.9 0.9 0.45"/>
-    <geom class="scene" type="box" pos="0 0 0.9105" size="0.006 0.915 0.0025" rgba="1 1 1 1"/>
+    <!-- Net: 15.25 cm high, overhanging each side line by 15.25 cm. Group 2: see-through, so it does not
+         occlude ground-truth track points. -->
+    <geom name="net" class="scene" group="2" type="box" pos="0 0 0.83625" size="0.004 0.915 0.07625" rgba="0.9 0.9 0.9 0.45"/>
+    <geom class="scene" group="2" type="box" pos="0 0 0.9105" size="0.006 0.915 0.0025" rgba="1 1 1 1"/>
 
     <body name="ball" pos="1.6 0 1.0">
       <freejoint name="ball_joint"/>
@@ -78,10 +79,10 @@
   </worldbody>
 
   <contact>
-    <pair name="ball_table" geom1="ball" geom2="table" condim="3" friction="0.25 0.25" solref="-1e5 -27"
+    <pair name="ball_table" geom1="ball" geom2="table" condim="3" friction="0.25 0.25" solref="-1e5 -18"
       solimp="0.99 0.99 0.001 0.5 2"/>
     <pair name="ball_paddle" geom1="ball" geom2="paddle_collision" condim="3" friction="0.4 0.4"
-      solref="-1e6 -90" solimp="0.99 0.99 0.001 0.5 2"/>
+      solref="-1e6 -120" solimp="0.99 0.99 0.001 0.5 2"/>
     <!-- The net is slack: it absorbs the ball (critically damped) instead of bouncing it. -->
     <pair name="ball_net" geom1="ball" geom2="net" condim="3" friction="0.5 0.5" solref="0.01 1"/>
     <pair name="ball_floor" geom1="ball" geom2="floor" condim="3" friction="0.5 0.5" solref="-1e5 -60"

@@ -1,0 +1,357 @@
+"""Table tennis with a Unitree Z1 arm on a 2-axis gantry: return a served ball (gymnasium + LeRobot)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.registration import WrapperSpec
+from gymnasium.utils import RecordConstructorArgs
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
+
+from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
+from lerobot_mate.envs.pingpong.scene import CAMERA_NAMES, PingPongScene
+from lerobot_mate.envs.pingpong.serve import HittingZone, ServeDistribution, sample_serve
+from lerobot_mate.robots.z1_gantry_model import z1_gantry_limits
+
+GYM_NAMESPACE = "lerobot_mate"
+GYM_TASK = "PingPong-v0"
+GYM_ID = f"{GYM_NAMESPACE}/{GYM_TASK}"
+TASK = "pingpong_return"
+TASK_DESCRIPTION = "Hit the served ball back onto the opponent's side of the table."
+OBS_TYPES = ("pixels_agent_pos", "pixels_agent_pos_environment_state", "environment_state_agent_pos")
+DEFAULT_EPISODE_STEPS = 250
+"""2.5 s at 100 Hz: the serve reaches the robot within 0.9 s and a return lands within another 1.2 s."""
+_POSITION_MARGIN = 0.1  # agent_pos bounds: joint ranges widened by this, since soft limits overshoot slightly
+
+
+class PingPongEnv(gym.Env):
+    """
+    ## Description
+    A ball launcher on the far side of an ITTF table (2.74 x 1.525 m, top 0.76 m, net 15.25 cm) serves a
+    40 mm, 2.7 g ball with random speed, direction, height and spin; it bounces once on the robot's half.
+    The robot, a Unitree Z1 arm with a paddle on its flange, rides a 2-axis gantry behind its end line and
+    must return the ball: touch it with the paddle so that its next landing is on the opponent's half.
+    One episode is one serve. World frame: origin on the floor under the table centre, x towards the
+    launcher, z up.
+
+    Physics (MuJoCo, 0.5 ms steps): air drag with C_d = 0.5 (14 m/s^2 at 10 m/s), Magnus lift and spin
+    decay on the ball; table restitution set so a 30 cm drop bounces to 23 cm; a paddle of normal
+    restitution ~0.83 that a 20 m/s ball cannot tunnel through. Only the paddle, table, net and floor touch
+    the ball; the robot collides with nothing.
+
+    ## Action Space
+    `Box(lower, upper, (8,), float32)`: absolute joint position targets, reached by the drives at the end
+    of the control period (linear set-point ramps capped at the speed limits; see the robot MJCF).
+    Targets outside the joint ranges are clipped to them; NaN/inf or a wrong shape raise ValueError.
+
+    | Num | Action                          | Min     | Max    | Unit | Speed limit | MJCF joint |
+    |-----|---------------------------------|---------|--------|------|-------------|------------|
+    | 0   | gantry fore-aft position        | -0.3    | 0.3    | m    | 2.0 m/s     | gantry_x   |
+    | 1   | gantry lateral position         | -0.8    | 0.8    | m    | 2.5 m/s     | gantry_y   |
+    | 2   | Z1 base yaw                     | -2.618  | 2.618  | rad  | 3.14 rad/s  | joint1     |
+    | 3   | Z1 shoulder pitch               | 0       | 2.967  | rad  | 3.14 rad/s  | joint2     |
+    | 4   | Z1 elbow pitch                  | -2.880  | 0      | rad  | 3.14 rad/s  | joint3     |
+    | 5   | Z1 wrist pitch                  | -1.518  | 1.518  | rad  | 3.14 rad/s  | joint4     |
+    | 6   | Z1 wrist yaw                    | -1.344  | 1.344  | rad  | 3.14 rad/s  | joint5     |
+    | 7   | Z1 wrist roll                   | -2.793  | 2.793  | rad  | 3.14 rad/s  | joint6     |
+
+    The gantry_x origin is 1.95 m behind the table centre (x = -1.95) and gantry_y's is the table's
+    centre line. Torque limits: 30 N m per Z1 joint (60 N m for joint2), 150 N / 250 N for the rails.
+
+    ## Observation Space
+    A `Dict`, depending on `obs_type`:
+
+    | Key                             | Shape       | Type    | Meaning                                        |
+    |---------------------------------|-------------|---------|------------------------------------------------|
+    | `pixels` / `<camera>`           | (H, W, 3)   | uint8   | RGB image of each camera in `camera_names`     |
+    | `agent_pos`                     | (8,)        | float64 | measured joint positions, action order (m, rad)|
+    | `environment_state` (optional)  | (6,)        | float64 | ball position (m) and velocity (m/s), world    |
+
+    `obs_type` is `"pixels_agent_pos"` (default), `"pixels_agent_pos_environment_state"` or
+    `"environment_state_agent_pos"` (no rendering). Cameras: `front` (behind the robot, down the table)
+    and `side` (from the robot's right).
+
+    ## Rewards
+    1 on the step the return lands on the opponent's half, else 0.
+
+    ## Starting State
+    Robot at rest in its ready pose (gantry centred, paddle face towards the net 0.91 m up). The ball is
+    launched from the far side at reset; see :mod:`lerobot_mate.envs.pingpong.serve` for the ranges
+    (launch x 1.4-1.8 m, y +-0.5 m, z 0.9-1.1 m; velocity x -7..-4, y +-0.6, z 1.2-2.8 m/s; spin +-60
+    rad/s per axis) and the acceptance tests that make every serve legal and returnable. The same seed
+    gives the same serve.
+
+    ## Episode End
+    Terminated with `info["is_success"] = True` when, after a paddle contact, the ball first lands on
+    the opponent's half (x > 0). Terminated as a failure when the ball touches the floor, bounces a second
+    time on the robot's half before being hit, lands on the robot's half after the hit, or the physics
+    diverges (`info["sim_unstable"] = True`; the observation is then the last one before the blow-up).
+    Truncated by the time limit (`max_episode_steps`, 250 steps = 2.5 s at 100 Hz).
+
+    `info`: `is_success`, `paddle_hit` (the paddle has touched the ball), `sim_unstable`.
+
+    ## Arguments
+    - `obs_type`: see above.
+    - `camera_names`: one or two of `("front", "side")`.
+    - `observation_width`, `observation_height`: camera image size in pixels.
+    - `visualization_width`, `visualization_height`: size of `render()` images.
+    - `render_camera`: camera used by `render()`.
+    - `control_hz`: control rate (Hz); `physics_timestep` must divide its period. Also `render_fps`.
+    - `physics_timestep`: MuJoCo step (s), at most 1 ms.
+    - `magnus`: Magnus lift on a spinning ball.
+    - `serve`: a :class:`ServeDistribution`; `hitting_zone`: the :class:`HittingZone` every serve passes.
+    - `render_mode`: only `"rgb_array"`.
+
+    ## Version History
+    - v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
+
+    def __init__(
+        self,
+        obs_type: str = "pixels_agent_pos",
+        camera_names: tuple[str, ...] | list[str] = ("front",),
+        observation_width: int = 128,
+        observation_height: int = 128,
+        visualization_width: int = 640,
+        visualization_height: int = 480,
+        render_camera: str = "front",
+        control_hz: float = 100.0,
+        physics_timestep: float = 0.0005,
+        magnus: bool = True,
+        serve: ServeDistribution | None = None,
+        hitting_zone: HittingZone | None = None,
+        render_mode: str = "rgb_array",
+    ):
+        if obs_type not in OBS_TYPES:
+            raise ValueError(f"obs_type must be one of {OBS_TYPES}, got {obs_type!r}")
+        camera_names = tuple(camera_names)
+        unknown = [name for name in (*camera_names, render_camera) if name not in CAMERA_NAMES]
+        if unknown or not 1 <= len(camera_names) <= len(CAMERA_NAMES) or len(set(camera_names)) != len(camera_names):
+            raise ValueError(f"camera_names must be one or two distinct names of {CAMERA_NAMES}, got {camera_names}")
+        for name, value in (("observation_width", observation_width), ("observation_height", observation_height),
+                            ("visualization_width", visualization_width), ("visualization_height", visualization_height)):
+            if int(value) != value or value < 8:
+                raise ValueError(f"{name} must be an integer >= 8 pixels, got {value}")
+        if render_mode != "rgb_array":
+            raise ValueError(f"render_mode must be 'rgb_array', got {render_mode!r}")
+        if control_hz <= 0:
+            raise ValueError(f"control_hz must be positive, got {control_hz}")
+        substeps = 1.0 / (control_hz * physics_timestep)
+        if abs(substeps - round(substeps)) > 1e-6 or round(substeps) < 1:
+            raise ValueError(
+                f"physics_timestep ({physics_timestep} s) must divide the control period 1/control_hz "
+                f"({1.0 / control_hz} s) a whole number of times"
+            )
+        self.obs_type = obs_type
+        self.camera_names = camera_names
+        self.observation_width, self.observation_height = int(observation_width), int(observation_height)
+        self.visualization_width, self.visualization_height = int(visualization_width), int(visualization_height)
+        self.render_camera = render_camera
+        self.render_mode = render_mode
+        self.control_period = 1.0 / control_hz
+        self.metadata = {**self.metadata, "render_fps": control_hz}
+        self.serve_distribution = serve if serve is not None else ServeDistribution()
+        self.hitting_zone = hitting_zone if hitting_zone is not None else HittingZone()
+        self.task = TASK
+        self.task_description = TASK_DESCRIPTION
+
+        self.scene = PingPongScene(physics_timestep=physics_timestep, magnus=magnus)
+        self.flight_model = BallFlightModel.identify(self.scene)
+        self.limits = self.scene.limits
+        self.serve_count = 0
+        """Number of resets so far; lets a stateful controller (the scripted expert) notice a new serve."""
+
+        self.action_space = spaces.Box(
+            low=self.limits.lower.astype(np.float32), high=self.limits.upper.astype(np.float32), dtype=np.float32
+        )
+        observation_spaces: dict[str, spaces.Space] = {}
+        if "pixels" in obs_type:
+            image = spaces.Box(0, 255, (self.observation_height, self.observation_width, 3), dtype=np.uint8)
+            observation_spaces["pixels"] = spaces.Dict({name: image for name in camera_names})
+        observation_spaces["agent_pos"] = spaces.Box(
+            self.limits.lower - _POSITION_MARGIN, self.limits.upper + _POSITION_MARGIN, dtype=np.float64
+        )
+        if "environment_state" in obs_type:
+            observation_spaces["environment_state"] = spaces.Box(-np.inf, np.inf, (6,), dtype=np.float64)
+        self.observation_space = spaces.Dict(observation_spaces)
+        self._reset_episode_flags()
+
+    def _reset_episode_flags(self) -> None:
+        self.paddle_hit = False
+        self.own_half_bounces = 0
+        self._unstable = False
+        self._last_observation = None
+
+    # --- gymnasium API -----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        serve = sample_serve(self.np_random, self.flight_model, self.serve_distribution, self.hitting_zone)
+        self.scene.reset(self.limits.home_position, serve.position, serve.velocity, serve.spin)
+        self.serve_count += 1
+        self._reset_episode_flags()
+        return self._observation(), self._info(success=False)
+
+    def step(self, action):
+        targets = self.limits.clamp_position(self.limits.validate(action, "action"))
+        if self._unstable:  # stepped after a blow-up without reset: keep reporting the failure
+            return self._last_observation, 0.0, True, False, self._info(success=False)
+        events = self.scene.advance(targets, self.control_period)
+        if self.scene.is_unstable():
+            self._unstable = True
+            return self._last_observation, 0.0, True, False, self._info(success=False)
+        success, failure = self._judge(events)
+        return self._observation(), float(success), success or failure, False, self._info(success)
+
+    def _judge(self, events) -> tuple[bool, bool]:
+        """(success, failure) from the ball contacts of the last step, in order (the first decisive one counts)."""
+        for event in events:
+            if event.surface == "floor":
+                return False, True
+            if event.surface == "paddle":
+                self.paddle_hit = True
+            elif event.surface == "table":
+                on_opponent_half = event.position[0] > 0
+                if self.paddle_hit:
+                    return on_opponent_half, not on_opponent_half
+                if not on_opponent_half:
+                    self.own_half_bounces += 1
+                    if self.own_half_bounces >= 2:
+                        return False, True
+        return False, False
+
+    def _info(self, success: bool) -> dict:
+        return {"is_success": bool(success), "paddle_hit": self.paddle_hit, "sim_unstable": self._unstable}
+
+    def _observation(self) -> dict:
+        observation: dict = {}
+        if "pixels" in self.obs_type:
+            observation["pixels"] = {
+                name: self.scene.render(name, self.observation_width, self.observation_height)
+                for name in self.camera_names
+            }
+        observation["agent_pos"] = self.scene.robot_positions()
+        if "environment_state" in self.obs_type:
+            position, velocity, _ = self.scene.ball_state()
+            observation["environment_state"] = np.concatenate([position, velocity])
+        self._last_observation = observation
+        return observation
+
+    def render(self) -> np.ndarray:
+        return self.scene.render(self.render_camera, self.visualization_width, self.visualization_height)
+
+    def close(self) -> None:
+        self.scene.close()
+
+    # --- ground truth for lerobot_mate.recording ---------------------------------------------------
+    def ground_truth_points(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Image positions of the ball centre, the paddle face centre and 4 points on the paddle rim, per
+        camera: ``{camera: (xy (6, 2) in [0, 1], visible (6,))}``; visible = inside the image and not hidden
+        behind other geometry."""
+        return self.scene.ground_truth_points(self.camera_names, self.observation_width, self.observation_height)
+
+
+class ExposeTask(gym.Wrapper, RecordConstructorArgs):
+    """Outermost wrapper that exposes the env's ``task`` and ``task_description``.
+
+    LeRobot's evaluation reads these with ``hasattr`` on the env returned by ``gym.make``; gymnasium 1.x
+    wrappers do not forward attributes, so without this the policy would be given an empty task string.
+    """
+
+    def __init__(self, env: gym.Env):
+        RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+
+    @property
+    def task(self) -> str:
+        return self.env.unwrapped.task
+
+    @property
+    def task_description(self) -> str:
+        return self.env.unwrapped.task_description
+
+
+def register_pingpong_env() -> None:
+    """Register ``lerobot_mate/PingPong-v0`` with gymnasium (idempotent)."""
+    if GYM_ID in gym.registry:
+        return
+    gym.register(
+        id=GYM_ID,
+        entry_point=PingPongEnv,
+        max_episode_steps=DEFAULT_EPISODE_STEPS,
+        additional_wrappers=(WrapperSpec("ExposeTask", f"{__name__}:ExposeTask", kwargs={}),),
+    )
+
+
+@EnvConfig.register_subclass("pingpong")
+@dataclass
+class PingPongEnvConfig(EnvConfig):
+    """LeRobot config of the table-tennis env: ``lerobot-eval --env.type=pingpong``; ``pc_success`` is the
+    return rate.
+
+    Args:
+        task: gym id suffix; the env is ``lerobot_mate/<task>``.
+        fps: control rate (Hz) = the env's ``control_hz`` and the dataset/video fps.
+        episode_length: steps before truncation (250 = 2.5 s at 100 Hz).
+        obs_type: ``pixels_agent_pos`` (default), ``pixels_agent_pos_environment_state`` or
+            ``environment_state_agent_pos``.
+        camera_names: cameras in ``pixels`` (``front`` and/or ``side``); each becomes
+            ``observation.images.<camera>``.
+        observation_width, observation_height: camera image size.
+        magnus: Magnus lift on spinning balls.
+        spin_limit: serve spin range per axis (rad/s); 0 serves without spin.
+    """
+
+    task: str | None = GYM_TASK
+    fps: int = 100
+    episode_length: int = DEFAULT_EPISODE_STEPS
+    obs_type: str = "pixels_agent_pos"
+    camera_names: list[str] = field(default_factory=lambda: ["front"])
+    observation_width: int = 128
+    observation_height: int = 128
+    magnus: bool = True
+    spin_limit: float = ServeDistribution.spin_limit
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.obs_type not in OBS_TYPES:
+            raise ValueError(f"obs_type must be one of {OBS_TYPES}, got {self.obs_type!r}")
+        n_joints = z1_gantry_limits().num_joints
+        self.features = {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(n_joints,)),
+                         "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(n_joints,))}
+        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
+        if "pixels" in self.obs_type:
+            for camera in self.camera_names:
+                key = f"pixels/{camera}"
+                self.features[key] = PolicyFeature(
+                    type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
+                )
+                self.features_map[key] = f"{OBS_IMAGES}.{camera}"
+        if "environment_state" in self.obs_type:
+            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(6,))
+            self.features_map["environment_state"] = OBS_ENV_STATE
+
+    @property
+    def package_name(self) -> str:
+        # make_env imports this when the gym id is missing; importing lerobot_mate registers it.
+        return GYM_NAMESPACE
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "obs_type": self.obs_type,
+            "camera_names": tuple(self.camera_names),
+            "observation_width": self.observation_width,
+            "observation_height": self.observation_height,
+            "control_hz": float(self.fps),
+            "magnus": self.magnus,
+            "serve": ServeDistribution(spin_limit=self.spin_limit),
+            "max_episode_steps": self.episode_length,
+        }

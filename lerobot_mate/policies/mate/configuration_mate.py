@@ -1,0 +1,174 @@
+"""Configuration of the MATE policy (stage 2), LeRobot policy type ``mate``."""
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.types import FeatureType, NormalizationMode
+from lerobot.optim.optimizers import AdamWConfig
+from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
+from lerobot.utils.constants import OBS_STATE
+
+from lerobot_mate.moe import MoEConfig
+from lerobot_mate.policies.mate_track.configuration_mate_track import TrackTransformerConfig, camera_name
+
+
+@PreTrainedConfig.register_subclass("mate")
+@dataclass
+class MATEConfig(PreTrainedConfig):
+    """ATM's track-guided behaviour cloning, guided by a frozen ``mate_track`` trajectory model.
+
+    At every step of a history window, each camera's frame is patch-encoded, the frozen trajectory model
+    predicts the tracks of a fixed grid of query points, and a spatial transformer fuses
+    ``[CLS | image patches | one token per track | (language)]``. A block-causal temporal transformer
+    runs over ``[action CLS | spatial summary | state]`` per step, and an MLP head reads the action
+    token together with the raw predicted track coordinates (late fusion) (method.md §1.5-1.7).
+
+    The fields you most likely change: ``track_model_path`` (the stage-1 run's
+    ``checkpoints/last/pretrained_model``), ``use_tracks`` (false = the plain BC baseline),
+    ``n_obs_steps`` / ``chunk_size`` / ``n_action_steps`` and ``optimizer_lr``.
+
+    Args:
+        track_model_path: a ``mate_track`` checkpoint directory (or hub id) whose frozen weights and
+            config are copied into this policy when training starts. Saved checkpoints carry them, so
+            loading never reads this path again (it is kept as ``track_model_source``).
+        track_model_source: where the frozen trajectory model came from (informational).
+        track_transformer: the trajectory model's architecture; filled from ``track_model_path``.
+        use_tracks: false trains the BC baseline of the paper's Table 1 (no trajectory model).
+        use_language_token: add a task-embedding token to the spatial transformer; None means
+            ``not use_tracks`` (ATM's policy sees the task only through the predicted tracks).
+        query_grid: the trajectory model is queried on ATM's double grid: 2 * query_grid^2 points.
+        cache_track_predictions: in training, keep each dataset frame's predicted tracks (the model is
+            frozen and its input is not augmented, so they never change) instead of recomputing them.
+        n_obs_steps: history window of the temporal transformer (ATM: 10).
+        chunk_size: actions predicted per step; n_action_steps: how many of them are executed before
+            the policy is queried again (ATM: 1 and 1; ACT-style chunking with larger values).
+        image_size: frames are resized to this square size by the pre-processor.
+        patch_size: image patch size of the per-camera patch encoder.
+        spatial_dim, spatial_depth, spatial_heads, spatial_dim_head, spatial_ffn_dim: spatial transformer.
+        temporal_dim, temporal_depth, temporal_heads, temporal_dim_head, temporal_ffn_dim: temporal one.
+        head_hidden_dim, head_layers: the MLP action head.
+        dropout: dropout in both transformers.
+        moe: FFN of the policy transformers (default dense; the trajectory model has its own).
+        augment_shift, augment_prob: random-shift augmentation of the policy's frames (not of the
+            trajectory model's input).
+        telemetry_every, telemetry_path: training log of loss terms and expert balance.
+        optimizer_*, scheduler_*: AdamW + cosine preset (ATM: AdamW 5e-4, weight decay 1e-4).
+    """
+
+    track_model_path: str | None = None
+    track_model_source: str | None = None
+    track_transformer: TrackTransformerConfig = field(default_factory=TrackTransformerConfig)
+    use_tracks: bool = True
+    use_language_token: bool | None = None
+    query_grid: int = 4
+    cache_track_predictions: bool = True
+
+    n_obs_steps: int = 10
+    chunk_size: int = 1
+    n_action_steps: int = 1
+
+    image_size: int = 128
+    patch_size: int = 16
+    spatial_dim: int = 128
+    spatial_depth: int = 7
+    spatial_heads: int = 8
+    spatial_dim_head: int = 16
+    spatial_ffn_dim: int = 256
+    temporal_dim: int = 64
+    temporal_depth: int = 4
+    temporal_heads: int = 6
+    temporal_dim_head: int = 16
+    temporal_ffn_dim: int = 256
+    head_hidden_dim: int = 1024
+    head_layers: int = 2
+    dropout: float = 0.1
+    moe: MoEConfig = field(default_factory=lambda: MoEConfig(router="dense"))
+
+    augment_shift: int = 4
+    augment_prob: float = 0.9
+    telemetry_every: int = 10
+    telemetry_path: str | None = None
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MIN_MAX,
+        }
+    )
+
+    optimizer_lr: float = 5e-4
+    optimizer_weight_decay: float = 1e-4
+    optimizer_grad_clip_norm: float = 100.0
+    scheduler_warmup_steps: int = 0
+    scheduler_decay_steps: int = 100_000
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.n_action_steps > self.chunk_size:
+            raise ValueError(
+                f"`n_action_steps` ({self.n_action_steps}) cannot exceed `chunk_size` ({self.chunk_size})."
+            )
+        if self.n_obs_steps < 1:
+            raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")
+        if self.use_language_token is None:
+            self.use_language_token = not self.use_tracks
+
+    def _save_pretrained(self, save_directory: Path) -> None:
+        # The checkpoint carries the trajectory model, so loading it must never need the stage-1 run.
+        source = self.track_model_source or self.track_model_path
+        super(MATEConfig, replace(self, track_model_path=None, track_model_source=source))._save_pretrained(save_directory)
+
+    @property
+    def num_query_points(self) -> int:
+        return 2 * self.query_grid**2
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
+        return CosineDecayWithWarmupSchedulerConfig(
+            num_warmup_steps=self.scheduler_warmup_steps,
+            num_decay_steps=self.scheduler_decay_steps,
+            peak_lr=self.optimizer_lr,
+            decay_lr=0.0,
+        )
+
+    def validate_features(self) -> None:
+        """Keeps the cameras and ``observation.state`` as inputs (a dataset's track labels are not policy
+        inputs: the frozen model predicts tracks) and checks them against the trajectory model."""
+        self.input_features = {
+            key: feature
+            for key, feature in self.input_features.items()
+            if feature.type is FeatureType.VISUAL or key == OBS_STATE
+        }
+        if not self.image_features:
+            raise ValueError("`mate` needs at least one camera feature (`observation.image` or `observation.images.*`).")
+        if self.action_feature is None:
+            raise ValueError("`mate` needs an `action` output feature.")
+        trained_on = self.track_transformer.cameras
+        if self.use_tracks and trained_on is not None:
+            cameras = sorted(camera_name(key) for key in self.image_features)
+            if cameras != sorted(trained_on):
+                raise ValueError(
+                    f"The trajectory model was trained on cameras {sorted(trained_on)} but this policy's inputs "
+                    f"are {cameras}: train stage 1 on the same cameras, or map them with --rename_map."
+                )
+
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        return list(range(1 - self.n_obs_steps, 1))
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        # Every step of the window predicts its own chunk (ATM supervises all window steps).
+        return list(range(1 - self.n_obs_steps, self.chunk_size))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

@@ -1,0 +1,330 @@
+"""MATE policy (stage 2): ATM's track-guided behaviour cloning with a frozen MATE trajectory model.
+
+method.md §1.5-1.7: per step and camera, a patch encoder and one token per predicted track feed a
+spatial transformer; a block-causal temporal transformer runs over the history window; an MLP head
+reads the action token and the raw predicted track coordinates (late fusion).
+"""
+
+import copy
+from collections import deque
+from pathlib import Path
+
+import torch
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor, nn
+
+from lerobot_mate.augment import random_shift
+from lerobot_mate.policies.mate.configuration_mate import MATEConfig
+from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig
+from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy, TrackTransformer, sincos_1d
+from lerobot_mate.telemetry import TelemetryLog
+from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING
+from lerobot_mate.transformer import RoutingSummary, Transformer
+
+
+class MATEPolicy(PreTrainedPolicy):
+    """LeRobot wrapper: frozen trajectory model, history queues, loss bookkeeping."""
+
+    config_class = MATEConfig
+    name = "mate"
+
+    def __init__(self, config: MATEConfig, **kwargs):
+        if not isinstance(config, MATEConfig):
+            raise TypeError(
+                f"MATEPolicy needs a `mate` config, got a `{getattr(config, 'type', type(config).__name__)}` one: "
+                "--policy.path must point at a checkpoint of a `mate` policy."
+            )
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+
+        track_source = None
+        # A fresh run copies the stage-1 model in; a checkpoint (pretrained_path) already carries it.
+        if config.use_tracks and config.track_model_path and config.pretrained_path is None:
+            track_source = load_track_policy(config.track_model_path)
+            config.track_transformer = copy.deepcopy(track_source.config.track_transformer)
+            config.track_model_source = str(config.track_model_path)
+            config.validate_features()
+        self.track_model = TrackTransformer(config.track_transformer) if config.use_tracks else None
+        if self.track_model is not None:
+            if track_source is not None:
+                self.track_model.load_state_dict(track_source.model.state_dict())
+            self.track_model.requires_grad_(False).eval()
+        # Saved with the weights, so a checkpoint knows its trajectory model is the trained one.
+        self.register_buffer("track_model_loaded", torch.tensor(track_source is not None))
+        self.register_buffer("track_queries", double_grid(config.query_grid), persistent=False)
+
+        state = config.robot_state_feature
+        self.model = MATEModel(
+            config,
+            num_cameras=len(config.image_features),
+            action_dim=config.action_feature.shape[0],
+            state_dim=state.shape[0] if state is not None else 0,
+            num_track_ts=config.track_transformer.num_track_ts,
+        )
+        self.telemetry = TelemetryLog("mate", config.telemetry_path, config.telemetry_every)
+        self._track_cache: dict[int, Tensor] = {}
+        self.reset()
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if self.track_model is not None:
+            self.track_model.eval()  # frozen: dropout and patch masking stay off
+        return self
+
+    def get_optim_params(self):
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def reset(self):
+        """Clears the history window and the action queue (called at every env reset)."""
+        self._history: deque[tuple[Tensor, Tensor | None, Tensor | None]] = deque(maxlen=self.config.n_obs_steps)
+        self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+
+    # ----- inference -------------------------------------------------------------------------------
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """(B, action_dim) for the current observation; the policy is queried every ``n_action_steps``."""
+        self.eval()
+        self._observe(batch)
+        if not self._action_queue:
+            chunk = self._decode_history()[:, : self.config.n_action_steps]  # (B, n_action_steps, A)
+            self._action_queue.extend(chunk.transpose(0, 1))
+        return self._action_queue.popleft()
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """(B, chunk_size, action_dim) for the current observation, appended to the history window."""
+        self.eval()
+        self._observe(batch)
+        return self._decode_history()
+
+    def _observe(self, batch: dict[str, Tensor]) -> None:
+        """Encodes only the current step; earlier steps' encodings are reused from the history."""
+        check_finite(batch)
+        images = torch.stack([batch[key] for key in self.config.image_features], dim=1)  # (B, V, 3, S, S)
+        text = batch.get(OBS_LANGUAGE_EMBEDDING)
+        tracks = self._predict_tracks(images, text) if self.track_model is not None else None
+        spatial = self.model.encode_steps(images, text, tracks)  # (B, d_t)
+        self._history.append((spatial, batch.get(OBS_STATE), tracks))
+
+    def _decode_history(self) -> Tensor:
+        # Pad a short history by repeating its oldest step, as the dataset pads episode starts.
+        steps = [self._history[0]] * (self.config.n_obs_steps - len(self._history)) + list(self._history)
+        spatial = torch.stack([s for s, _, _ in steps], dim=1)
+        state = torch.stack([s for _, s, _ in steps], dim=1) if steps[0][1] is not None else None
+        tracks = torch.stack([t for _, _, t in steps], dim=1) if steps[0][2] is not None else None
+        return self.model.decode(spatial, state, tracks)[:, -1]
+
+    def _predict_tracks(self, images: Tensor, text: Tensor) -> Tensor:
+        """(M, V, 3, S, S) frames -> (M, V, T, N, 2): one batched trajectory-model call for all cameras."""
+        m, v = images.shape[:2]
+        queries = self.track_queries.unsqueeze(0).expand(m * v, -1, -1)
+        tracks = self.track_model.predict(images.flatten(0, 1), queries, text.repeat_interleave(v, dim=0))
+        return tracks.unflatten(0, (m, v))
+
+    # ----- training --------------------------------------------------------------------------------
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        cfg = self.config
+        if self.training and self.track_model is not None and not bool(self.track_model_loaded):
+            raise ValueError(
+                "`use_tracks=true` needs a trained trajectory model: pass --policy.track_model_path=<stage-1 "
+                "run>/checkpoints/last/pretrained_model, or --policy.use_tracks=false for the BC baseline."
+            )
+        check_finite(batch)
+        images = torch.stack([batch[key] for key in cfg.image_features], dim=2)  # (B, H, V, 3, S, S)
+        b, h, v = images.shape[:3]
+        text = batch.get(OBS_LANGUAGE_EMBEDDING)
+        tracks = self._window_tracks(images, text, batch) if self.track_model is not None else None
+
+        if self.training and cfg.augment_shift > 0:
+            # One shift per sample and camera for the whole window; the trajectory model saw the raw frames.
+            shifted, _ = random_shift(images.transpose(1, 2).flatten(2, 3).flatten(0, 1), cfg.augment_shift, cfg.augment_prob)
+            images = shifted.view(b, v, h, 3, *images.shape[-2:]).transpose(1, 2)
+
+        spatial = self.model.encode_steps(
+            images.flatten(0, 1), text.repeat_interleave(h, dim=0) if text is not None else None,
+            tracks.flatten(0, 1) if tracks is not None else None,
+        ).view(b, h, -1)
+        predicted = self.model.decode(spatial, batch.get(OBS_STATE), tracks)  # (B, H, C, A)
+
+        # Step i of the window predicts actions i .. i + C - 1 of the (H + C - 1)-long target sequence.
+        target = batch[ACTION].unfold(1, cfg.chunk_size, 1).transpose(-1, -2)  # (B, H, C, A)
+        valid = ~batch[f"{ACTION}_is_pad"].unfold(1, cfg.chunk_size, 1)  # (B, H, C)
+        error = ((predicted - target) ** 2).mean(-1)
+        action_loss = (error * valid).sum() / valid.sum().clamp(min=1)
+        routing = self.model.routing_summary()
+        loss = action_loss + routing.aux_loss
+        info = {"action_loss": action_loss.item(), "aux_loss": routing.aux_loss.item(), **routing.as_log_dict()}
+        if self.training:
+            self.telemetry.record(info)
+        return loss, info
+
+    def _window_tracks(self, images: Tensor, text: Tensor, batch: dict[str, Tensor]) -> Tensor:
+        """Predicted tracks of every window frame (B, H, V, T, N, 2), cached per dataset frame index."""
+        b, h = images.shape[:2]
+        frames = images.flatten(0, 1)
+        text = text.repeat_interleave(h, dim=0)
+        if not (self.training and self.config.cache_track_predictions and "index" in batch):
+            return self._predict_tracks(frames, text).unflatten(0, (b, h))
+        keys = window_frame_indices(batch["index"], self._window_pad(batch)).flatten().tolist()
+        missing: dict[int, int] = {}  # frame index -> first row showing it
+        for row, key in enumerate(keys):
+            if key not in self._track_cache:
+                missing.setdefault(key, row)
+        if missing:
+            rows = torch.tensor(list(missing.values()), device=frames.device)
+            for key, tracks in zip(missing, self._predict_tracks(frames[rows], text[rows]), strict=True):
+                self._track_cache[key] = tracks
+        return torch.stack([self._track_cache[key] for key in keys]).unflatten(0, (b, h))
+
+    def _window_pad(self, batch: dict[str, Tensor]) -> Tensor:
+        key = f"{next(iter(self.config.image_features))}_is_pad"
+        if key in batch:
+            return batch[key]
+        return torch.zeros(batch["index"].shape[0], self.config.n_obs_steps, dtype=torch.bool, device=batch["index"].device)
+
+
+class MATEModel(nn.Module):
+    """The trainable network; it knows nothing of LeRobot."""
+
+    def __init__(self, cfg: MATEConfig, num_cameras: int, action_dim: int, state_dim: int, num_track_ts: int):
+        super().__init__()
+        self.cfg = cfg
+        ds, dt = cfg.spatial_dim, cfg.temporal_dim
+        self.chunk_size, self.action_dim = cfg.chunk_size, action_dim
+        grid = cfg.image_size // cfg.patch_size
+        self.image_encoders = nn.ModuleList(PatchEncoder(cfg.patch_size, ds) for _ in range(num_cameras))
+        self.image_pos = nn.Parameter(torch.randn(1, num_cameras * grid * grid, ds) * 0.02)
+        self.spatial_cls = nn.Parameter(torch.zeros(1, 1, ds))
+        if cfg.use_tracks:
+            # One token per track per camera; the learned position says which camera and grid point it is.
+            self.track_embed = nn.Linear(num_track_ts * 2, ds)
+            self.track_pos = nn.Parameter(torch.randn(1, num_cameras * cfg.num_query_points, ds) * 0.02)
+        self.language_embed = nn.Linear(cfg.track_transformer.text_embed_dim, ds) if cfg.use_language_token else None
+        self.spatial = Transformer(
+            ds, cfg.spatial_depth, cfg.spatial_heads, cfg.spatial_dim_head, cfg.spatial_heads,
+            cfg.spatial_ffn_dim, cfg.dropout, cfg.dropout, cfg.moe,
+        )
+        self.spatial_out = nn.Linear(ds, dt)
+        self.state_embed = nn.Linear(state_dim, dt) if state_dim else None
+        self.action_cls = nn.Parameter(torch.zeros(1, 1, 1, dt))
+        self.temporal = Transformer(
+            dt, cfg.temporal_depth, cfg.temporal_heads, cfg.temporal_dim_head, cfg.temporal_heads,
+            cfg.temporal_ffn_dim, cfg.dropout, cfg.dropout, cfg.moe,
+        )
+        self.register_buffer("time_code", sincos_1d(cfg.n_obs_steps, dt), persistent=False)
+        late_fusion = num_cameras * num_track_ts * cfg.num_query_points * 2 if cfg.use_tracks else 0
+        self.head = mlp(dt + late_fusion, cfg.head_hidden_dim, cfg.head_layers, cfg.chunk_size * action_dim)
+
+    def encode_steps(self, images: Tensor, text: Tensor | None, tracks: Tensor | None) -> Tensor:
+        """images (M, V, 3, S, S), text (M, D), tracks (M, V, T, N, 2) -> one summary per step (M, d_t)."""
+        m = images.shape[0]
+        tokens = [self.spatial_cls.expand(m, -1, -1)]
+        patches = [enc(images[:, i]).flatten(2).transpose(1, 2) for i, enc in enumerate(self.image_encoders)]
+        tokens.append(torch.cat(patches, dim=1) + self.image_pos)  # (M, V*P, d_s)
+        if tracks is not None:
+            flat = tracks.permute(0, 1, 3, 2, 4).flatten(3).flatten(1, 2)  # (M, V*N, T*2)
+            tokens.append(self.track_embed(flat) + self.track_pos)
+        if self.language_embed is not None:
+            tokens.append(self.language_embed(text).unsqueeze(1))
+        hidden = self.spatial(torch.cat(tokens, dim=1))
+        self._spatial_routing = self.spatial.routing_summary()
+        return self.spatial_out(hidden[:, 0])
+
+    def decode(self, spatial: Tensor, state: Tensor | None, tracks: Tensor | None) -> Tensor:
+        """spatial (B, H, d_t), state (B, H, D_s), tracks (B, H, V, T, N, 2) -> actions (B, H, C, A)."""
+        b, h, dt = spatial.shape
+        step_tokens = [self.action_cls.expand(b, h, -1, -1), spatial.unsqueeze(2)]
+        if self.state_embed is not None:
+            step_tokens.append(self.state_embed(state).unsqueeze(2))
+        tokens = torch.cat(step_tokens, dim=2) + self.time_code[-h:].view(1, h, 1, dt)  # (B, H, K, d_t)
+        k = tokens.shape[2]
+        step = torch.arange(h, device=spatial.device).repeat_interleave(k)
+        causal = step[:, None] >= step[None, :]  # block-causal: a step sees itself and the past
+        hidden = self.temporal(tokens.flatten(1, 2), attn_mask=causal).view(b, h, k, dt)[:, :, 0]
+        features = [hidden] if tracks is None else [hidden, tracks.flatten(2)]
+        return self.head(torch.cat(features, dim=-1)).view(b, h, self.chunk_size, self.action_dim)
+
+    def routing_summary(self) -> RoutingSummary:
+        """Aux loss and balance of the MoE layers of both transformers from the last forward."""
+        spatial, temporal = self._spatial_routing, self.temporal.routing_summary()
+        depth = self.cfg.spatial_depth
+        return RoutingSummary(
+            spatial.aux_loss + temporal.aux_loss,
+            {**spatial.route_load, **{depth + i: v for i, v in temporal.route_load.items()}},
+            {**spatial.processed_load, **{depth + i: v for i, v in temporal.processed_load.items()}},
+        )
+
+
+class PatchEncoder(nn.Module):
+    """ATM's per-camera encoder: a 7x7 stride-2 conv stem, then one token per ``patch_size`` patch.
+
+    GroupNorm replaces ATM's BatchNorm: with ~10 demos and small batches its statistics are unreliable.
+    """
+
+    def __init__(self, patch_size: int, dim: int, stem_channels: int = 64):
+        super().__init__()
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, stem_channels, 7, stride=2, padding=3, bias=False),
+            nn.GroupNorm(8, stem_channels),
+            nn.ReLU(),
+        )
+        self.proj = nn.Conv2d(stem_channels, dim, patch_size // 2, stride=patch_size // 2)
+
+    def forward(self, images: Tensor) -> Tensor:
+        return self.proj(self.stem(images))  # (M, d, S / p, S / p)
+
+
+def mlp(in_dim: int, hidden: int, layers: int, out_dim: int) -> nn.Sequential:
+    dims = [in_dim] + [hidden] * layers
+    blocks = [m for a, b in zip(dims[:-1], dims[1:], strict=True) for m in (nn.Linear(a, b), nn.ReLU())]
+    return nn.Sequential(*blocks, nn.Linear(dims[-1], out_dim))
+
+
+def double_grid(size: int) -> Tensor:
+    """ATM's query points: a size x size grid on [0.05, 0.85]^2 and one on [0.15, 0.95]^2, (2 size^2, 2)."""
+    grids = []
+    for low, high in ((0.05, 0.85), (0.15, 0.95)):
+        axis = torch.linspace(low, high, size)
+        ys, xs = torch.meshgrid(axis, axis, indexing="ij")
+        grids.append(torch.stack([xs.flatten(), ys.flatten()], dim=-1))
+    return torch.cat(grids)
+
+
+def window_frame_indices(index: Tensor, pad: Tensor) -> Tensor:
+    """Dataset frame index of every window step: (B,) current index, (B, H) padding -> (B, H).
+
+    LeRobot clamps a window that starts before its episode to the episode's first frame and flags those
+    steps as padding, so a padded step shows the same frame as the first real one.
+    """
+    h = pad.shape[1]
+    indices = index[:, None] + torch.arange(1 - h, 1, device=index.device)
+    first_real = torch.where(pad, indices.new_full((), 2**62), indices).min(dim=1, keepdim=True).values
+    return torch.maximum(indices, first_real)
+
+
+def check_finite(batch: dict[str, Tensor]) -> None:
+    """A NaN or inf in an input would silently poison the weights or the robot's command."""
+    for key, value in batch.items():
+        if isinstance(value, Tensor) and value.is_floating_point() and not torch.isfinite(value).all():
+            raise ValueError(f"`{key}` contains NaN or inf values: check the dataset or the env's observation.")
+
+
+def load_track_policy(path: str | Path) -> MATETrackPolicy:
+    """The stage-1 model at ``path``, with clear errors for a missing path or another policy type."""
+    local = Path(path)
+    if local.exists() and not (local / "config.json").is_file():
+        raise FileNotFoundError(f"`track_model_path` {str(path)!r} has no config.json: not a checkpoint directory.")
+    try:
+        config = PreTrainedConfig.from_pretrained(str(path))
+    except Exception as error:
+        raise FileNotFoundError(
+            f"`track_model_path` {str(path)!r} could not be loaded ({error}). Pass the stage-1 run's "
+            "checkpoints/last/pretrained_model directory."
+        ) from error
+    if not isinstance(config, MATETrackConfig):
+        raise ValueError(f"`track_model_path` {str(path)!r} holds a `{config.type}` policy, not a `mate_track` model.")
+    config.device = "cpu"
+    return MATETrackPolicy.from_pretrained(str(path), config=config)

@@ -1,0 +1,116 @@
+"""Measure a tracker against the simulator's ground-truth tracks, and the labelling throughput."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_mate.recording import load_ground_truth
+from lerobot_mate.tracks.annotate import annotate_dataset, decode_episode, video_cameras
+from lerobot_mate.tracks.config import TrackLabelConfig
+from lerobot_mate.tracks.lk import LKConfig, LKTracker
+
+
+def _summary(errors: list[np.ndarray], n_ground_truth_visible: int, n_agree: int, n_steps: int, image_size) -> dict:
+    errors = np.concatenate(errors) if errors else np.zeros(0)
+    return {
+        "image_size": image_size,
+        "n_errors": int(len(errors)),
+        "median_px": float(np.median(errors)) if len(errors) else float("nan"),
+        "p90_px": float(np.percentile(errors, 90)) if len(errors) else float("nan"),
+        "mean_px": float(errors.mean()) if len(errors) else float("nan"),
+        # Of the steps where the point is truly visible, how many LK still tracks.
+        "tracked_fraction": len(errors) / max(n_ground_truth_visible, 1),
+        "visibility_accuracy": n_agree / max(n_steps, 1),
+    }
+
+
+def evaluate_lk(
+    repo_id: str,
+    root: str | Path,
+    lk: LKConfig | None = None,
+    horizon: int = 16,
+    window_stride: int = 4,
+    max_points_per_window: int = 64,
+    max_episodes: int | None = None,
+    seed: int = 0,
+    video_backend: str | None = None,
+) -> dict[str, dict]:
+    """LK's pixel error against the recorded ground truth, per camera and over all cameras.
+
+    Windows start every ``window_stride`` frames; their queries are up to
+    ``max_points_per_window`` ground-truth points visible at the start, which LK then tracks
+    ``horizon - 1`` frames forward. Errors are measured at steps 1..T-1 inside the episode where
+    the point is truly visible and LK still tracks it, in pixels of the stored video.
+
+    Returns:
+        ``{camera or "all": {"median_px", "p90_px", "mean_px", "n_errors", "tracked_fraction",
+        "visibility_accuracy", "image_size"}}``.
+    """
+    dataset = LeRobotDataset(repo_id, root=root, video_backend=video_backend)
+    cameras = video_cameras(dataset.meta)
+    tracker = LKTracker(lk)
+    rng = np.random.default_rng(seed)
+    totals = {camera: {"errors": [], "visible": 0, "agree": 0, "steps": 0} for camera in cameras}
+    n_episodes = dataset.meta.total_episodes if max_episodes is None else min(max_episodes, dataset.meta.total_episodes)
+    image_sizes = {}
+    for episode_index in range(n_episodes):
+        ground_truth = load_ground_truth(root, episode_index)
+        for camera, video_key in cameras.items():
+            frames = decode_episode(dataset, episode_index, video_key)
+            n_frames, height, width = frames.shape[:3]
+            image_sizes[camera] = [height, width]
+            xy, visible = ground_truth[camera]
+            point_ids = [np.zeros(0, dtype=int)] * n_frames
+            for start in range(0, n_frames, window_stride):
+                ids = np.flatnonzero(visible[start])
+                point_ids[start] = rng.permutation(ids)[:max_points_per_window]
+            queries = [xy[start, ids] for start, ids in enumerate(point_ids)]
+            tracks, tracked = tracker.track_windows(frames, queries, horizon)
+            total = totals[camera]
+            for start, ids in enumerate(point_ids):
+                steps = np.arange(1, min(horizon, n_frames - start))
+                if not len(ids) or not len(steps):
+                    continue
+                truth_xy = xy[start + steps][:, ids]  # (S, C, 2)
+                truth_visible = visible[start + steps][:, ids]  # (S, C)
+                lk_xy = tracks[start][:, steps].transpose(1, 0, 2)
+                lk_visible = tracked[start][:, steps].T
+                error = np.linalg.norm((lk_xy - truth_xy) * [width, height], axis=-1)
+                total["errors"].append(error[truth_visible & lk_visible])
+                total["visible"] += int(truth_visible.sum())
+                total["agree"] += int((truth_visible == lk_visible).sum())
+                total["steps"] += truth_visible.size
+    results = {
+        camera: _summary(t["errors"], t["visible"], t["agree"], t["steps"], image_sizes.get(camera))
+        for camera, t in totals.items()
+    }
+    results["all"] = _summary(
+        [e for t in totals.values() for e in t["errors"]],
+        sum(t["visible"] for t in totals.values()),
+        sum(t["agree"] for t in totals.values()),
+        sum(t["steps"] for t in totals.values()),
+        sorted({tuple(s) for s in image_sizes.values()}),
+    )
+    return results
+
+
+def measure_annotation_throughput(repo_id: str, root: str | Path, config: TrackLabelConfig | None = None) -> dict:
+    """Wall time of :func:`annotate_dataset` on the whole dataset (written to a temporary folder)."""
+    dataset = LeRobotDataset(repo_id, root=root)
+    n_frames, n_cameras = dataset.meta.total_frames, len(dataset.meta.video_keys)
+    with tempfile.TemporaryDirectory() as scratch:
+        began = time.perf_counter()
+        annotate_dataset(repo_id, root, Path(scratch) / "labelled", config=config)
+        seconds = time.perf_counter() - began
+    return {
+        "frames": n_frames,
+        "cameras": n_cameras,
+        "seconds": seconds,
+        "frames_per_s": n_frames / seconds,
+        "camera_frames_per_s": n_frames * n_cameras / seconds,
+    }

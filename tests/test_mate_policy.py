@@ -1,0 +1,225 @@
+"""Stage 2: the ``mate`` track-guided policy, its checkpoints and LeRobot's train/eval CLIs."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+import lerobot_mate  # noqa: F401
+from lerobot_mate.hub import publish_checkpoint
+from lerobot_mate.policies.mate.configuration_mate import MATEConfig
+from lerobot_mate.policies.mate.modeling_mate import MATEPolicy, window_frame_indices
+from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors
+from lerobot_mate.policies.mate_track.configuration_mate_track import (
+    MATETrackConfig,
+    TrackTransformerConfig,
+    track_feature_keys,
+)
+from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
+from lerobot_mate.synthetic import image_key, make_synthetic_track_dataset
+from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING
+
+BIN = Path(sys.executable).parent
+TRACK = {"dim": 32, "depth": 2, "heads": 2, "dim_head": 16, "ffn_hidden_dim": 64, "image_size": 32, "patch_size": 8}
+POLICY = {
+    "image_size": 32, "patch_size": 8, "query_grid": 2, "n_obs_steps": 3,
+    "spatial_dim": 32, "spatial_depth": 1, "spatial_heads": 2, "spatial_dim_head": 16, "spatial_ffn_dim": 64,
+    "temporal_dim": 32, "temporal_depth": 1, "temporal_heads": 2, "temporal_dim_head": 16, "temporal_ffn_dim": 64,
+    "head_hidden_dim": 64,
+}  # fmt: skip
+POLICY_FLAGS = [f"--policy.{k}={v}" for k, v in POLICY.items()]
+
+
+def save_track_model(directory: Path, cameras=("front",)) -> Path:
+    """A (randomly initialised) stage-1 checkpoint, as `lerobot-train --policy.type=mate_track` writes it."""
+    features = {}
+    for cam in cameras:
+        tracks_key, vis_key = track_feature_keys(image_key(cam))
+        features[image_key(cam)] = PolicyFeature(FeatureType.VISUAL, (3, 32, 32))
+        features[tracks_key] = PolicyFeature(FeatureType.STATE, (16, 40, 2))
+        features[vis_key] = PolicyFeature(FeatureType.STATE, (16, 40))
+    config = MATETrackConfig(device="cpu", input_features=features, track_transformer=TrackTransformerConfig(**TRACK))
+    MATETrackPolicy(config).save_pretrained(directory)
+    return directory
+
+
+def policy_features(cameras=("front",), state_dim=2, action_dim=2) -> tuple[dict, dict]:
+    inputs = {image_key(cam): PolicyFeature(FeatureType.VISUAL, (3, 32, 32)) for cam in cameras}
+    inputs[OBS_STATE] = PolicyFeature(FeatureType.STATE, (state_dim,))
+    return inputs, {ACTION: PolicyFeature(FeatureType.ACTION, (action_dim,))}
+
+
+def make_policy(track_dir: Path | None, cameras=("front",), **overrides) -> MATEPolicy:
+    inputs, outputs = policy_features(cameras)
+    config = MATEConfig(
+        device="cpu",
+        input_features=inputs,
+        output_features=outputs,
+        track_model_path=str(track_dir) if track_dir else None,
+        use_tracks=track_dir is not None,
+        **{**POLICY, **overrides},
+    )
+    return MATEPolicy(config)
+
+
+def training_batch(policy: MATEPolicy, batch_size=2) -> dict[str, torch.Tensor]:
+    cfg = policy.config
+    h, c = cfg.n_obs_steps, cfg.chunk_size
+    batch = {key: torch.rand(batch_size, h, 3, 32, 32) for key in cfg.image_features}
+    batch[OBS_STATE] = torch.randn(batch_size, h, 2)
+    batch[ACTION] = torch.randn(batch_size, h + c - 1, 2)
+    batch[f"{ACTION}_is_pad"] = torch.zeros(batch_size, h + c - 1, dtype=torch.bool)
+    batch[OBS_LANGUAGE_EMBEDDING] = torch.randn(batch_size, 384)
+    batch["index"] = torch.arange(batch_size) * 100 + 50
+    return batch
+
+
+def observation(policy: MATEPolicy, seed=0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    obs = {key: torch.rand(1, 3, 32, 32, generator=g) for key in policy.config.image_features}
+    obs[OBS_STATE] = torch.randn(1, 2, generator=g)
+    obs[OBS_LANGUAGE_EMBEDDING] = torch.randn(1, 384, generator=g)
+    return obs
+
+
+@pytest.mark.parametrize("cameras", [("front",), ("front", "wrist")])
+def test_forward_trains_the_policy_never_the_track_model(tmp_path, cameras):
+    policy = make_policy(save_track_model(tmp_path / "track", cameras), cameras)
+    policy.train()
+    loss, info = policy(training_batch(policy))
+    assert torch.isfinite(loss) and info["action_loss"] > 0
+    loss.backward()
+    assert all(p.grad is None for p in policy.track_model.parameters())
+    assert not policy.track_model.training, "the frozen trajectory model must stay in eval mode"
+    trained = [p for n, p in policy.named_parameters() if n.startswith("model.")]
+    assert all(p.grad is not None for p in trained if p.requires_grad)
+    optimised = {id(p) for p in policy.get_optim_params()}
+    assert not any(id(p) in optimised for p in policy.track_model.parameters())
+
+
+def test_track_predictions_are_cached_per_dataset_frame(tmp_path):
+    policy = make_policy(save_track_model(tmp_path / "track")).train()
+    batch = training_batch(policy)
+    policy(batch)
+    assert len(policy._track_cache) == 2 * policy.config.n_obs_steps
+    cached = torch.stack([policy._track_cache[k] for k in sorted(policy._track_cache)])
+    frames = torch.stack([batch["observation.images.front"][i, j] for i in range(2) for j in range(3)])
+    fresh = policy._predict_tracks(frames[:, None], batch[OBS_LANGUAGE_EMBEDDING].repeat_interleave(3, 0))
+    torch.testing.assert_close(cached, fresh)
+
+
+def test_window_frame_indices_follow_lerobot_padding():
+    pad = torch.tensor([[True, True, False, False], [False, False, False, False]])
+    out = window_frame_indices(torch.tensor([11, 50]), pad)
+    assert out.tolist() == [[10, 10, 10, 11], [47, 48, 49, 50]]
+
+
+def test_bc_baseline_has_no_track_model():
+    policy = make_policy(None)
+    assert policy.track_model is None and policy.config.use_language_token
+    loss, _ = policy.train()(training_batch(policy))
+    assert torch.isfinite(loss)
+
+
+def test_default_config_builds_but_training_without_track_model_is_a_clear_error():
+    inputs, outputs = policy_features()
+    policy = MATEPolicy(MATEConfig(device="cpu", input_features=inputs, output_features=outputs))
+    with pytest.raises(ValueError, match="track_model_path"):
+        policy.train()(training_batch(policy, batch_size=1) | {"observation.images.front": torch.rand(1, 10, 3, 128, 128)})
+
+
+def test_select_action_keeps_history_and_reset_clears_it(tmp_path):
+    policy = make_policy(save_track_model(tmp_path / "track"), chunk_size=2, n_action_steps=2)
+    actions = [policy.select_action(observation(policy, seed=i)) for i in range(4)]
+    assert all(a.shape == (1, 2) for a in actions)
+    assert len(policy._history) == policy.config.n_obs_steps
+    policy.reset()
+    assert len(policy._history) == 0 and len(policy._action_queue) == 0
+    torch.testing.assert_close(policy.select_action(observation(policy, seed=0)), actions[0])
+    assert policy.predict_action_chunk(observation(policy, seed=1)).shape == (1, 2, 2)
+
+
+def test_save_publish_load_round_trip_gives_identical_actions(tmp_path):
+    track_dir = save_track_model(tmp_path / "track")
+    policy = make_policy(track_dir).eval()
+    policy.save_pretrained(tmp_path / "ckpt")
+    preprocessor, postprocessor = make_mate_pre_post_processors(policy.config)
+    preprocessor.save_pretrained(tmp_path / "ckpt")
+    postprocessor.save_pretrained(tmp_path / "ckpt")
+    published = publish_checkpoint(tmp_path / "ckpt", tmp_path / "published")
+    assert {"config.json", "model.safetensors", "README.md", "policy_preprocessor.json"} <= {
+        p.name for p in published.iterdir()
+    }
+    assert "mate" in (published / "README.md").read_text()
+
+    for path in track_dir.iterdir():  # the stage-1 run is gone: the checkpoint must be self-contained
+        path.unlink()
+    track_dir.rmdir()
+    loaded = MATEPolicy.from_pretrained(published)
+    assert json.loads((published / "config.json").read_text())["track_model_path"] is None
+    assert bool(loaded.track_model_loaded)
+    for seed in range(3):
+        torch.testing.assert_close(loaded.select_action(observation(loaded, seed)), policy.select_action(observation(policy, seed)))
+    with pytest.raises(FileExistsError):
+        publish_checkpoint(tmp_path / "ckpt", tmp_path / "published")
+
+
+def test_bad_track_model_path_and_camera_mismatch_are_clear_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="track_model_path"):
+        make_policy(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        make_policy(tmp_path / "empty")
+    other = make_policy(None)
+    other.save_pretrained(tmp_path / "bc")
+    with pytest.raises(ValueError, match="not a `mate_track` model"):
+        make_policy(tmp_path / "bc")
+    with pytest.raises(ValueError, match="cameras"):
+        make_policy(save_track_model(tmp_path / "track", ("wrist",)), ("front",))
+
+
+def test_nan_batch_and_wrong_policy_type_are_clear_errors(tmp_path):
+    policy = make_policy(save_track_model(tmp_path / "track")).train()
+    batch = training_batch(policy)
+    batch[OBS_STATE][0, 0, 0] = float("nan")
+    with pytest.raises(ValueError, match="observation.state.*NaN"):
+        policy(batch)
+    save_track_model(tmp_path / "stage1")
+    with pytest.raises(TypeError, match="mate_track"):
+        MATEPolicy.from_pretrained(tmp_path / "stage1")
+
+
+def test_lerobot_train_then_lerobot_eval_on_metaworld(tmp_path):
+    """Trains on a dataset shaped like LeRobot's MetaWorld env (one `observation.image`, 4-D state and
+    action) and evaluates the checkpoint with lerobot-eval on LeRobot's own `metaworld` env."""
+    pytest.importorskip("metaworld")
+    dataset_root = tmp_path / "data"
+    make_synthetic_track_dataset(
+        dataset_root, num_episodes=2, episode_length=10, image_size=32, cameras=("image",), state_dim=4, pool_size=40
+    )
+    track_dir = save_track_model(tmp_path / "track", ("image",))
+    run = tmp_path / "run"
+    common = ["--env.type=metaworld", "--env.task=reach-v3", "--eval.n_episodes=1", "--eval.batch_size=1"]
+    train = subprocess.run(
+        [
+            str(BIN / "lerobot-train"), "--policy.type=mate", "--policy.device=cpu", "--policy.push_to_hub=false",
+            f"--policy.track_model_path={track_dir}", "--dataset.repo_id=local/synthetic_tracks",
+            f"--dataset.root={dataset_root}", f"--output_dir={run}", "--steps=2", "--batch_size=2",
+            "--num_workers=0", "--save_freq=2", "--wandb.enable=false", *POLICY_FLAGS,
+        ],
+        capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert train.returncode == 0, train.stderr[-3000:]
+    checkpoint = run / "checkpoints" / "last" / "pretrained_model"
+    evaluation = subprocess.run(
+        [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", f"--output_dir={tmp_path / 'eval'}", *common],
+        capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert evaluation.returncode == 0, evaluation.stderr[-3000:]
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert 0.0 <= info["overall"]["pc_success"] <= 100.0

@@ -1,0 +1,289 @@
+"""The MoE family (lerobot_mate/moe.py): routing math, capacity, telemetry, gradients and bad input."""
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from lerobot_mate import moe
+from lerobot_mate.moe import MoEConfig, MoEFFN, normalized_entropy
+
+DIM = 32
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """These tensors are tiny: one thread is faster, and immune to a busy machine's oversubscription."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def make(train: bool = False, seed: int = 0, dim: int = DIM, **fields) -> MoEFFN:
+    torch.manual_seed(seed)
+    return MoEFFN(dim, MoEConfig(**fields)).train(train)
+
+
+def inputs(B: int = 3, L: int = 11, dim: int = DIM, seed: int = 1) -> torch.Tensor:
+    return torch.randn(B, L, dim, generator=torch.Generator().manual_seed(seed))
+
+
+def reference_forward(m: MoEFFN, x: torch.Tensor) -> torch.Tensor:
+    """The paper's equations term by term, every expert on every sub-token, with ``m``'s own routing decisions."""
+    cfg, r = m.config, m.last_routing
+    B, L, dim = x.shape
+    h = cfg.sub_tokens
+    u = m.W_mh(x) if h > 1 else x
+    s = u.reshape(B, L, h, dim // h)
+    y = torch.zeros_like(s)
+    for e in range(cfg.num_experts):
+        f_e = F.gelu(s @ m.expert_w1[e].T + m.expert_b1[e]) @ m.expert_w2[e].T + m.expert_b2[e]
+        G_e = (r.weights * ((r.expert_index == e) & r.kept)).sum(-1, keepdim=True)  # (B, L, h, 1)
+        y = y + G_e * f_e
+    out = y.reshape(B, L, dim)
+    return m.W_merge(out) if h > 1 else out
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [
+        dict(router="dense"),
+        dict(router="dense", expert_hidden_dim=48),
+        dict(router="linear", sub_tokens=1),
+        dict(router="linear", sub_tokens=4),
+        dict(router="cosine", sub_tokens=1),
+        dict(router="cosine", sub_tokens=4),
+        dict(router="cosine", sub_tokens=4, cosine_projection_dim=16, expert_hidden_dim=20),
+        dict(router="cosine", sub_tokens=8, num_experts=6, top_k=3),
+    ],
+)
+@pytest.mark.parametrize("train", [False, True])
+def test_shapes_and_routing_fields(fields, train):
+    m = make(train, **fields)
+    x = inputs()
+    out = m(x)
+    assert out.shape == x.shape
+    out.sum().backward()
+    r = m.last_routing
+    if fields["router"] == "dense":
+        assert r is None
+        return
+    cfg = m.config
+    shape = (*x.shape[:2], cfg.sub_tokens, cfg.top_k)
+    assert r.expert_index.shape == r.weights.shape == r.kept.shape == shape
+    assert r.expert_index.dtype == torch.long and not r.weights.requires_grad
+    assert torch.allclose(r.weights.sum(-1), torch.ones(shape[:-1]))
+    assert sum(r.route_counts) == math.prod(shape)
+    for load in (r.route_load, r.processed_load):
+        assert isinstance(load, float) and 0.0 <= load <= 1.0
+
+
+@pytest.mark.parametrize("top_k", [1, 2, 3, 4])
+def test_exactly_k_distinct_experts_per_sub_token(top_k):
+    m = make(True, num_experts=4, top_k=top_k, noise_std=1.0)
+    m(inputs())
+    index = m.last_routing.expert_index.flatten(0, 2)  # (S, k)
+    assert index.min() >= 0 and index.max() < 4
+    assert (index.sort(-1).values.diff(dim=-1) > 0).all()  # k distinct experts
+
+
+@pytest.mark.parametrize("sub_tokens", [1, 4])
+def test_matches_reference_equations(sub_tokens):
+    m = make(False, sub_tokens=sub_tokens, cosine_projection_dim=None)
+    x = inputs()
+    out = m(x)
+    torch.testing.assert_close(out, reference_forward(m, x), rtol=1e-5, atol=1e-5)
+    # the routing itself: Top-k of cos(s, c_e) / tau, softmax over the kept scores (§4.2, §4.3)
+    s = (m.W_mh(x) if sub_tokens > 1 else x).reshape(*x.shape[:2], sub_tokens, -1)
+    cos = F.normalize(s, dim=-1) @ F.normalize(m.prototypes, dim=-1).T
+    top, index = (cos / m.tau).topk(m.config.top_k, dim=-1)
+    assert torch.equal(index, m.last_routing.expert_index)
+    torch.testing.assert_close(top.softmax(-1), m.last_routing.weights)
+
+
+@pytest.mark.parametrize("sub_tokens", [1, 4])
+def test_cosine_routing_ignores_token_scale(sub_tokens):
+    """Each token scaled by its own positive constant: cosine routing (indices and weights) is unchanged.
+
+    W_mh is linear without bias, so scaling a token scales each of its sub-tokens by the same constant.
+    The linear router, for contrast, changes its weights under the same scaling.
+    """
+    x = inputs()
+    scale = torch.empty(*x.shape[:2], 1).uniform_(0.05, 20.0, generator=torch.Generator().manual_seed(2))
+
+    def routing(m, inp):
+        m(inp)
+        return m.last_routing
+
+    cosine = make(False, router="cosine", sub_tokens=sub_tokens)
+    a, b = routing(cosine, x), routing(cosine, x * scale)
+    assert torch.equal(a.expert_index, b.expert_index)
+    torch.testing.assert_close(a.weights, b.weights)
+
+    linear = make(False, router="linear", sub_tokens=sub_tokens)
+    assert not torch.allclose(routing(linear, x).weights, routing(linear, x * scale).weights, atol=1e-3)
+
+
+def test_noise_changes_routing_only_in_training():
+    noisy = make(False, noise_std=2.0, capacity_factor=None)
+    quiet = make(False, noise_std=0.0, capacity_factor=None)
+    quiet.load_state_dict(noisy.state_dict())
+    x = inputs()
+
+    def index(m):
+        m(x)
+        return m.last_routing.expert_index
+
+    # eval mode: deterministic and unaffected by sigma
+    assert torch.equal(index(noisy), index(quiet))
+    assert torch.equal(index(noisy), index(noisy))
+    torch.testing.assert_close(noisy(x), quiet(x))
+    # training mode: the noise re-routes, without it routing is deterministic
+    noisy.train(), quiet.train()
+    assert not torch.equal(index(noisy), index(noisy))
+    assert torch.equal(index(quiet), index(quiet))
+
+
+@pytest.mark.parametrize("router", ["linear", "cosine"])
+def test_task_loss_reaches_router_and_temperature(router):
+    m = make(True, router=router, aux_loss_coef=0.0, z_loss_coef=0.0)
+    m(inputs()).square().sum().backward()
+    router_params = [m.W_gate.weight, m.W_gate.bias] if router == "linear" else [m.prototypes]
+    for p in [*router_params, m.log_tau, m.W_mh.weight, m.expert_w1, m.expert_b2]:
+        assert p.grad is not None and p.grad.abs().sum() > 0
+
+
+def test_fixed_temperature_is_a_buffer():
+    m = make(learnable_temperature=False, temperature_init=0.3)
+    assert "log_tau" not in dict(m.named_parameters()) and "log_tau" in m.state_dict()
+    assert m.tau.item() == pytest.approx(0.3)
+
+
+def test_top1_router_learns_only_from_aux_loss():
+    """Softmax over a single kept score is 1: with k = 1 the task loss gives the router no gradient."""
+    m = make(True, top_k=1, aux_loss_coef=0.0)
+    m(inputs()).square().sum().backward()
+    assert m.prototypes.grad is None or m.prototypes.grad.abs().max() == 0
+    m = make(True, top_k=1, aux_loss_coef=0.01)
+    m(inputs())
+    m.last_routing.aux_loss.backward()
+    assert m.prototypes.grad.abs().sum() > 0
+
+
+def imbalanced_inputs(B: int = 4, L: int = 16) -> torch.Tensor:
+    """Three quarters of the tokens are one and the same vector, so they all pick the same k experts."""
+    x = inputs(B, L)
+    x[:, : 3 * L // 4] = x[0, 0]
+    return x
+
+
+def test_capacity_drops_are_reflected_in_processed_load():
+    m = make(True, capacity_factor=1.0, noise_std=0.0, dropout=0.0)
+    x = imbalanced_inputs()
+    out = m(x)
+    r = m.last_routing
+    S, k, E = x.shape[0] * x.shape[1] * 8, 2, 4
+    assert r.capacity == math.ceil(S * k / E)
+    assert r.dropped_fraction > 0 and sum(r.processed_counts) < sum(r.route_counts)
+    assert r.processed_counts == [min(c, r.capacity) for c in r.route_counts]
+    assert r.processed_load != r.route_load
+    assert int(r.kept.sum()) == sum(r.processed_counts)
+    # first choices are admitted before second choices; dropped assignments contribute nothing
+    assert r.kept[..., 0].float().mean() >= r.kept[..., 1].float().mean()
+    torch.testing.assert_close(out, reference_forward(m, x), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("train, capacity_factor", [(True, None), (True, 0.0), (False, 1.0)])
+def test_no_capacity_means_nothing_dropped(train, capacity_factor):
+    m = make(train, noise_std=0.0, capacity_factor=capacity_factor)
+    m(imbalanced_inputs())
+    r = m.last_routing
+    assert r.capacity is None and r.dropped_fraction == 0.0 and bool(r.kept.all())
+    assert r.processed_counts == r.route_counts and r.processed_load == r.route_load
+
+
+def test_aux_loss():
+    x = imbalanced_inputs()
+    m = make(True, aux_loss_coef=0.01, z_loss_coef=1e-3, router="linear")
+    m(x)
+    aux = m.last_routing.aux_loss
+    assert aux.shape == () and torch.isfinite(aux) and aux > 0
+    aux.backward()
+    assert m.W_gate.weight.grad.abs().sum() > 0
+    m = make(True, aux_loss_coef=0.0, z_loss_coef=0.0)
+    m(x)
+    assert m.last_routing.aux_loss.item() == 0.0
+
+
+def test_expert_without_assignments_backward():
+    m = make(True, router="linear", num_experts=4, top_k=2, noise_std=0.0)
+    with torch.no_grad():
+        m.W_gate.bias[3] = -1e4  # expert 3 is never among the top 2
+    out = m(inputs())
+    (out.sum() + m.last_routing.aux_loss).backward()
+    assert m.last_routing.route_counts[3] == 0
+    for p in (m.expert_w1, m.expert_b1, m.expert_w2, m.expert_b2):
+        assert torch.isfinite(p.grad).all() and p.grad[3].abs().max() == 0 and p.grad[:3].abs().sum() > 0
+
+
+@pytest.mark.parametrize("dropout", [0.0, 0.4])
+def test_grouped_expert_ffn_gradcheck(monkeypatch, dropout):
+    """The fused expert op's hand-written backward, with chunks smaller than an expert's rows."""
+    monkeypatch.setattr(moe, "CHUNK_ELEMENTS", 10)  # 2 rows of hidden width 5 per chunk
+    dt = torch.double
+    gen = torch.Generator().manual_seed(0)
+    E, d, H, counts = 3, 3, 5, [3, 0, 2]
+    args = [torch.randn(*shape, dtype=dt, generator=gen, requires_grad=True)
+            for shape in [(sum(counts), d), (E, H, d), (E, H), (E, d, H), (E, d)]]
+
+    def fn(*tensors):
+        torch.manual_seed(3)  # the same dropout mask at every evaluation
+        return moe._GroupedExpertFFN.apply(*tensors, counts, dropout, moe.CHUNK_ELEMENTS // H)
+
+    assert torch.autograd.gradcheck(fn, args)
+
+
+def test_normalized_entropy():
+    assert normalized_entropy([5, 5, 5, 5]) == pytest.approx(1.0)
+    assert normalized_entropy([8, 0, 0, 0]) == 0.0
+    assert normalized_entropy([1, 1, 0, 0]) == pytest.approx(0.5)
+    assert normalized_entropy([7]) == 1.0 and normalized_entropy([0, 0]) == 1.0
+
+
+def test_layers_and_layer_config():
+    cfg = MoEConfig(layers=[0, 4, -1], expert_hidden_dim=96)
+    assert [cfg.uses_moe(i, 8) for i in range(8)] == [True, False, False, False, True, False, False, True]
+    assert cfg.layer_config(0, 8) is cfg
+    dense = cfg.layer_config(1, 8)
+    assert dense.router == "dense" and dense.expert_hidden_dim is None and dense.dropout == cfg.dropout
+    assert all(MoEConfig().uses_moe(i, 8) for i in range(8))
+    assert not MoEConfig(router="dense").uses_moe(0, 8)
+    with pytest.raises(ValueError, match="layers"):
+        MoEConfig(layers=[8]).uses_moe(0, 8)
+
+
+@pytest.mark.parametrize(
+    "fields, field",
+    [
+        (dict(router="switch"), "router"),
+        (dict(top_k=5, num_experts=4), "top_k"),
+        (dict(top_k=0), "top_k"),
+        (dict(num_experts=0, top_k=0), "num_experts"),
+        (dict(sub_tokens=0), "sub_tokens"),
+        (dict(temperature_init=0.0), "temperature_init"),
+        (dict(noise_std=-1.0), "noise_std"),
+        (dict(capacity_factor=-1.0), "capacity_factor"),
+        (dict(dropout=1.0), "dropout"),
+        (dict(cosine_projection_dim=0), "cosine_projection_dim"),
+    ],
+)
+def test_bad_config_names_the_field(fields, field):
+    with pytest.raises(ValueError, match=rf"MoEConfig\.{field}="):
+        MoEConfig(**fields)
+
+
+def test_sub_tokens_must_divide_dim():
+    with pytest.raises(ValueError, match=r"sub_tokens=8.*dim=30"):
+        MoEFFN(30, MoEConfig(sub_tokens=8))

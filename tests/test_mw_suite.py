@@ -1,0 +1,97 @@
+"""The MetaWorld few-demo env: gymnasium API, real seeding, experts, ground-truth points, LeRobot config."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import lerobot_mate  # noqa: F401  (registers the env config and gym ids)
+from lerobot_mate.envs.mw_suite import GYM_NAMESPACE, MWSuiteEnv, MWSuiteEnvConfig, make_mw_expert
+
+IMAGE_SIZE = 64
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = MWSuiteEnv("button-press-v3", image_size=IMAGE_SIZE, n_ground_truth_points=32)
+    yield env
+    env.close()
+
+
+def test_check_env_passes(env):
+    check_env(env, skip_render_check=False)
+
+
+def test_same_seed_gives_same_first_observation(env):
+    first, _ = env.reset(seed=7)
+    again, _ = env.reset(seed=7)
+    other, _ = env.reset(seed=8)
+    for cam in env.camera_names:
+        assert first["pixels"][cam].shape == (IMAGE_SIZE, IMAGE_SIZE, 3)
+        np.testing.assert_array_equal(first["pixels"][cam], again["pixels"][cam])
+    np.testing.assert_array_equal(first["agent_pos"], again["agent_pos"])
+    # Another seed moves the objects, so the corner view differs.
+    assert not np.array_equal(first["pixels"]["corner"], other["pixels"]["corner"])
+
+
+def test_expert_succeeds(env):
+    expert = make_mw_expert(env)
+    observation, _ = env.reset(seed=0)
+    for _ in range(env._max_episode_steps):
+        observation, _, terminated, truncated, info = env.step(expert(observation))
+        if terminated or truncated:
+            break
+    assert info["is_success"] and terminated
+
+
+def test_ground_truth_points_follow_the_arm(env):
+    observation, _ = env.reset(seed=1)
+    before = env.ground_truth_points()
+    expert = make_mw_expert(env)
+    for _ in range(10):
+        observation, *_ = env.step(expert(observation))
+    after = env.ground_truth_points()
+    for cam in env.camera_names:
+        xy, visible = before[cam]
+        assert xy.shape == (32, 2) and xy.dtype == np.float32 and visible.shape == (32,)
+        assert xy.min() >= 0.0 and xy.max() <= 1.0
+    # The points were drawn from pixels the cameras see, so most are visible at once.
+    assert before["corner"][1].mean() > 0.5
+    moved = np.linalg.norm(after["corner"][0] - before["corner"][0], axis=1)
+    assert moved.max() > 1.0 / IMAGE_SIZE  # the arm moved, and its points with it
+
+
+def test_gym_make_exposes_task_and_time_limit():
+    env = gym.make(f"{GYM_NAMESPACE}/door-open-v3", image_size=IMAGE_SIZE, n_ground_truth_points=0)
+    # No wrappers, so LeRobot's add_envs_task and eval loop see the env's attributes.
+    assert isinstance(env, MWSuiteEnv)
+    assert env.task == "door-open-v3" and env.task_description
+    assert env.get_wrapper_attr("_max_episode_steps") == 400
+    assert env.metadata["render_fps"] == 80
+    env.reset(seed=0)
+    assert env.render().shape == (IMAGE_SIZE, IMAGE_SIZE, 3)
+    env.close()
+
+
+def test_lerobot_env_config_builds_the_env():
+    from lerobot.envs.configs import EnvConfig
+    from lerobot.envs.factory import make_env
+
+    config = MWSuiteEnvConfig(task="reach-v3", image_size=IMAGE_SIZE)
+    assert EnvConfig.get_choice_class("mwsuite") is MWSuiteEnvConfig
+    assert "metaworld" not in config.type and "libero" not in config.type
+    assert config.features_map["pixels/corner"] == "observation.images.corner"
+    assert config.features["pixels/gripper"].shape == (IMAGE_SIZE, IMAGE_SIZE, 3)
+    envs = make_env(config, n_envs=1)
+    vec_env = envs["mwsuite"][0]
+    observation, _ = vec_env.reset(seed=0)
+    assert observation["pixels"]["corner"].shape == (1, IMAGE_SIZE, IMAGE_SIZE, 3)
+    assert vec_env.call("task_description") == ("Reach a goal position",)
+    vec_env.close()
+
+
+def test_bad_arguments_name_the_field():
+    with pytest.raises(ValueError, match="push-v2"):
+        MWSuiteEnv("push-v2")
+    with pytest.raises(ValueError, match="cameras"):
+        MWSuiteEnv("push-v3", cameras=("top",))

@@ -1,0 +1,77 @@
+"""Recording expert rollouts as LeRobotDatasets: the tiny MetaWorld suite, determinism, overwrite safety."""
+
+import functools
+
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+from lerobot_mate.envs.mw_suite import MWSuiteEnv, make_mw_expert
+from lerobot_mate.recording import (
+    episode_seed,
+    load_ground_truth,
+    prepare_output_dir,
+    record_expert_datasets,
+    rollout,
+)
+
+TASK = "button-press-v3"
+make_env = functools.partial(MWSuiteEnv, image_size=64, n_ground_truth_points=16)
+
+
+@pytest.fixture(scope="module")
+def tiny_suite(tmp_path_factory):
+    root = tmp_path_factory.mktemp("suite")
+    record = functools.partial(
+        record_expert_datasets, make_env, make_mw_expert, [TASK], root, "tiny", n_demos=2, n_videos=2, fps=80
+    )
+    return root, record, record()
+
+
+def test_tiny_suite_loads_back(tiny_suite):
+    root, _, _ = tiny_suite
+    demos = LeRobotDataset("local/tiny_demos", root=root / "tiny_demos")
+    videos = LeRobotDataset("local/tiny_videos", root=root / "tiny_videos")
+    assert demos.meta.total_episodes == 2 and videos.meta.total_episodes == 2
+    assert ACTION in demos.meta.features
+    assert ACTION not in videos.meta.features  # stage 1 cannot read actions it does not have
+    frame = demos[0]
+    assert frame["observation.images.corner"].shape == (3, 64, 64)
+    assert frame["observation.images.gripper"].shape == (3, 64, 64)
+    assert frame[OBS_STATE].shape == (4,) and frame[ACTION].shape == (4,)
+    assert frame["task"] == "Press a button"
+    # Ground truth: one row per frame, in the documented sidecar layout.
+    episode = videos.meta.episodes[1]
+    ground_truth = load_ground_truth(videos.root, 1)
+    assert sorted(ground_truth) == ["corner", "gripper"]
+    xy, visible = ground_truth["corner"]
+    assert xy.shape == (episode["length"], 16, 2) and visible.shape == (episode["length"], 16)
+
+
+def test_existing_datasets_are_not_overwritten(tiny_suite):
+    root, record, _ = tiny_suite
+    with pytest.raises(FileExistsError, match="tiny_demos"):
+        record()
+
+
+def test_overwrite_refuses_folders_that_are_not_datasets(tmp_path):
+    (tmp_path / "notes.txt").write_text("keep me")
+    with pytest.raises(FileExistsError, match="not a LeRobotDataset"):
+        prepare_output_dir(tmp_path, overwrite=True)
+    assert (tmp_path / "notes.txt").exists()
+
+
+def test_rollouts_are_deterministic():
+    env = make_env(TASK)
+    expert = make_mw_expert(env)
+    episodes = [rollout(env, expert, episode_seed(3, TASK, "demos", 0), 0.1, TASK, True) for _ in range(2)]
+    other = rollout(env, expert, episode_seed(3, TASK, "demos", 1), 0.1, TASK, True)
+    env.close()
+    first, again = episodes
+    assert first.success and len(first.frames) == len(again.frames)
+    for a, b in zip(first.frames, again.frames, strict=True):
+        np.testing.assert_array_equal(a[ACTION], b[ACTION])
+        np.testing.assert_array_equal(a["observation.images.corner"], b["observation.images.corner"])
+    # Another attempt number is another seed: the button starts elsewhere.
+    assert not np.array_equal(first.frames[0]["observation.images.corner"], other.frames[0]["observation.images.corner"])
