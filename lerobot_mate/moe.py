@@ -3,16 +3,16 @@
 One module, :class:`MoEFFN`, fills the FFN slot of a pre-LN transformer block (``x = x + ffn(ln(x))``; the
 LayerNorm belongs to the block). :class:`MoEConfig` selects the row of the paper's routing ablation (Table 2):
 
-======================  ==========  ===========  =================================================
-Table 2 row             ``router``  ``sub_tokens``  temperature / noise
-======================  ==========  ===========  =================================================
-baseline (ATM FFN)      dense       (ignored)    (ignored)
-Switch-MoE              linear      1            fixed tau = 1, sigma = 0
-Cosine-MoE              cosine      1            fixed tau, sigma = 0
-Cosine-MoE + T/N        cosine      1            learnable tau, sigma > 0
-Multi-Modal MoE         linear      h > 1        fixed tau = 1, sigma = 0
-MATE                    cosine      h > 1        learnable tau, sigma > 0  (the defaults)
-======================  ==========  ===========  =================================================
+==================  ==========  ==============  ============================================
+Table 2 row         ``router``  ``sub_tokens``  temperature / noise
+==================  ==========  ==============  ============================================
+baseline (ATM FFN)  dense       (ignored)       (ignored)
+Switch-MoE          linear      1               fixed tau = 1, sigma = 0
+Cosine-MoE          cosine      1               fixed tau, sigma = 0
+Cosine-MoE + T/N    cosine      1               learnable tau, sigma > 0
+Multi-Modal MoE     linear      h > 1           fixed tau = 1, sigma = 0
+MATE                cosine      h > 1           learnable tau, sigma > 0 (the defaults)
+==================  ==========  ==============  ============================================
 
 Math, for an input ``x`` of shape (B, L, d), h = ``sub_tokens``, E = ``num_experts``, k = ``top_k``:
 
@@ -27,9 +27,9 @@ Math, for an input ``x`` of shape (B, L, d), h = ``sub_tokens``, E = ``num_exper
 Choices the paper leaves open, made here:
 
 * ``W_mh`` has no bias, so it commutes with scaling and the cosine router stays invariant to the scale of
-  each token (§4.2); ``W_merge`` has a bias (as in MH-MoE). The experts are ATM's FFN
-  (Linear -> GELU -> Dropout -> Linear -> Dropout) at width d/h, hidden ``4 * (d // h)`` unless
-  ``expert_hidden_dim`` is set.
+  each token (§4.2); ``W_merge`` has a bias (as in MH-MoE). An expert is ATM's FFN at width d/h
+  (Linear -> GELU -> Dropout -> Linear), hidden ``4 * (d // h)`` unless ``expert_hidden_dim`` is set; the
+  FFN's closing Dropout acts once on the MoE's output, after ``W_merge``.
 * Prototypes are initialised orthogonal with unit norm (E <= d/h gives E mutually orthogonal experts);
   the cosine normalises them, so only their direction matters.
 * ``tau = exp(log_tau)`` with ``log_tau`` clamped to ``[log TAU_MIN, log TAU_MAX]`` keeps tau positive and
@@ -50,14 +50,15 @@ Choices the paper leaves open, made here:
 * ``aux_loss = aux_loss_coef * E * sum_e f_e P_e + z_loss_coef * mean_j(logsumexp_e logits_j)^2``, with
   ``f_e = c_e^route / (S k)`` (all k choices, before capacity), ``P_e`` the mean over sub-tokens of the full
   softmax of the logits the routing used (after tau and noise). The balance term is 1 when balanced.
-* An expert that gets no assignment runs on an empty batch, so every parameter still takes part in the
-  graph (its gradient is zero) and DDP works with or without ``find_unused_parameters``.
+* The experts' weights are stacked tensors (E, ...): an expert that gets no assignment in a step gets a
+  zero gradient slice, every parameter takes part in every step, and DDP works with or without
+  ``find_unused_parameters``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -66,7 +67,7 @@ from torch import nn
 ROUTERS = ("dense", "linear", "cosine")
 # Bounds of the temperature tau (§4.3); 1 / TAU_MIN = 100 is Tutel's cap on the cosine logit scale.
 TAU_MIN, TAU_MAX = 0.01, 100.0
-# Hidden activations per chunk of the fused expert FFN (8 MiB in float32: a chunk stays in a core's cache).
+# Hidden activations per chunk of the fused expert FFN (8 MiB in float32, small enough to stay in cache).
 CHUNK_ELEMENTS = 1 << 21
 
 
@@ -97,7 +98,7 @@ class MoEConfig:
         z_loss_coef: weight of the ST-MoE router z-loss ``mean(logsumexp(logits)^2)``. It keeps a linear
             router's logits small; the cosine router's logits are bounded by 1 / tau already, hence 0 by default.
         layers: indices of the transformer layers whose FFN is the MoE (negative counts from the end, as
-            in Python); None means every layer. The others get a dense FFN of width ``4 * d``.
+            in Python); None means every layer. The other layers keep the model's dense FFN.
         dropout: dropout inside each expert FFN (and the dense FFN), after the activation and at the output.
     """
 
@@ -146,12 +147,6 @@ class MoEConfig:
             raise ValueError(f"MoEConfig.layers={self.layers}: every index must lie in [-{depth}, {depth})")
         in_layers = self.layers is None or layer_index in {i % depth for i in self.layers}
         return self.router != "dense" and in_layers
-
-    def layer_config(self, layer_index: int, depth: int) -> MoEConfig:
-        """The config for one layer: this one where it routes, else a dense FFN of width 4 d with the same dropout."""
-        if self.router == "dense" or self.uses_moe(layer_index, depth):
-            return self
-        return replace(self, router="dense", expert_hidden_dim=None)
 
 
 @dataclass

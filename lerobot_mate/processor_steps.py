@@ -97,7 +97,9 @@ class ImageResizeProcessorStep(ObservationProcessorStep):
     def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
         out = dict(observation)
         for key, value in observation.items():
-            if (key == OBS_IMAGE or key.startswith(OBS_IMAGES + ".")) and isinstance(value, torch.Tensor) and value.shape[-2:] != (self.size,) * 2:
+            is_frame = isinstance(value, torch.Tensor) and value.is_floating_point() and value.dim() >= 3
+            is_camera = key == OBS_IMAGE or key.startswith(OBS_IMAGES + ".")
+            if is_camera and is_frame and value.shape[-2:] != (self.size,) * 2:
                 frames = value.reshape(-1, *value.shape[-3:])
                 frames = F.interpolate(frames, size=(self.size, self.size), mode="bilinear", antialias=True, align_corners=False)
                 out[key] = frames.reshape(*value.shape[:-2], self.size, self.size)

@@ -60,6 +60,11 @@ def ground_truth_path(dataset_root: str | Path, episode_index: int) -> Path:
     return Path(dataset_root) / GROUND_TRUTH_DIR / f"episode_{episode_index:06d}.npz"
 
 
+def ground_truth_camera(video_key: str) -> str:
+    """The sidecar's name of the camera stored as ``video_key`` (``observation.images.<camera>``)."""
+    return video_key.removeprefix(f"{OBS_IMAGES}.")
+
+
 def load_ground_truth(dataset_root: str | Path, episode_index: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """``{camera: (xy (N, M, 2) float32, visible (N, M) bool)}`` of one recorded episode."""
     path = ground_truth_path(dataset_root, episode_index)
@@ -172,7 +177,7 @@ def record_expert_datasets(
     n_videos: int = 50,
     seed: int = 0,
     action_noise: float = 0.1,
-    fps: int = 30,
+    fps: int | None = None,
     overwrite: bool = False,
     max_attempts_per_episode: int = 5,
     robot_type: str | None = None,
@@ -191,7 +196,7 @@ def record_expert_datasets(
         seed: base seed; the same seed, tasks and settings reproduce the same datasets.
         action_noise: std of the Gaussian noise added to the expert's actions (then clipped to the
             action space); gives diverse demos.
-        fps: the env's control frequency, stored in the datasets.
+        fps: frames per second stored in the datasets; None = the env's ``metadata["render_fps"]``.
         overwrite: replace existing datasets at the two paths. Without it existing paths raise.
         max_attempts_per_episode: give up on a task after ``max_attempts_per_episode * n`` rollouts
             for ``n`` wanted episodes (the expert is then too unreliable for this noise level).
@@ -222,7 +227,7 @@ def record_expert_datasets(
                     if split not in datasets:
                         datasets[split] = LeRobotDataset.create(
                             repo_id=f"local/{name}_{split}",
-                            fps=fps,
+                            fps=fps or env.unwrapped.metadata["render_fps"],
                             features=dataset_features(env, with_actions),
                             root=paths[split],
                             robot_type=robot_type,

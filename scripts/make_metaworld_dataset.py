@@ -26,12 +26,11 @@ def main() -> None:
     parser.add_argument("--image_size", type=int, default=128, help="camera image side in pixels")
     parser.add_argument("--seed", type=int, default=0, help="same seed, same datasets")
     parser.add_argument("--action_noise", type=float, default=0.1, help="std of the noise on expert actions")
-    parser.add_argument("--n_ground_truth_points", type=int, default=256, help="simulator points tracked per episode")
+    parser.add_argument("--n_ground_truth_points", type=int, default=256, help="simulator points tracked per episode (0: none, faster)")
     parser.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     args = parser.parse_args()
 
     make_env = functools.partial(MWSuiteEnv, image_size=args.image_size, n_ground_truth_points=args.n_ground_truth_points)
-    fps = MWSuiteEnv.metadata["render_fps"]
     datasets = record_expert_datasets(
         make_env=make_env,
         make_expert=make_mw_expert,
@@ -42,7 +41,6 @@ def main() -> None:
         n_videos=args.n_videos,
         seed=args.seed,
         action_noise=args.action_noise,
-        fps=fps,
         overwrite=args.overwrite,
         robot_type="sawyer",
     )

@@ -113,6 +113,19 @@ def test_track_predictions_are_cached_per_dataset_frame(tmp_path):
     torch.testing.assert_close(cached, fresh)
 
 
+def test_preprocessor_resizes_training_windows_and_embeds_tasks(tmp_path):
+    cameras = ("front", "wrist")
+    policy = make_policy(save_track_model(tmp_path / "track", cameras), cameras)
+    preprocessor, _ = make_mate_pre_post_processors(policy.config)
+    h = policy.config.n_obs_steps
+    raw = {key: torch.rand(2, h, 3, 48, 48) for key in policy.config.image_features}
+    raw |= {f"{key}_is_pad": torch.zeros(2, h, dtype=torch.bool) for key in policy.config.image_features}
+    raw |= {OBS_STATE: torch.randn(2, h, 2), ACTION: torch.randn(2, h, 2), "task": ["a", "b"], "index": torch.tensor([3, 9])}
+    batch = preprocessor(raw)
+    assert batch["observation.images.wrist"].shape == (2, h, 3, 32, 32)
+    assert batch[OBS_LANGUAGE_EMBEDDING].shape == (2, 384)
+
+
 def test_window_frame_indices_follow_lerobot_padding():
     pad = torch.tensor([[True, True, False, False], [False, False, False, False]])
     out = window_frame_indices(torch.tensor([11, 50]), pad)

@@ -252,12 +252,9 @@ def test_normalized_entropy():
     assert normalized_entropy([7]) == 1.0 and normalized_entropy([0, 0]) == 1.0
 
 
-def test_layers_and_layer_config():
-    cfg = MoEConfig(layers=[0, 4, -1], expert_hidden_dim=96)
+def test_uses_moe():
+    cfg = MoEConfig(layers=[0, 4, -1])
     assert [cfg.uses_moe(i, 8) for i in range(8)] == [True, False, False, False, True, False, False, True]
-    assert cfg.layer_config(0, 8) is cfg
-    dense = cfg.layer_config(1, 8)
-    assert dense.router == "dense" and dense.expert_hidden_dim is None and dense.dropout == cfg.dropout
     assert all(MoEConfig().uses_moe(i, 8) for i in range(8))
     assert not MoEConfig(router="dense").uses_moe(0, 8)
     with pytest.raises(ValueError, match="layers"):

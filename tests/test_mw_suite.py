@@ -13,7 +13,7 @@ IMAGE_SIZE = 64
 
 @pytest.fixture(scope="module")
 def env():
-    env = MWSuiteEnv("button-press-v3", image_size=IMAGE_SIZE, n_ground_truth_points=32)
+    env = gym.make(f"{GYM_NAMESPACE}/button-press-v3", image_size=IMAGE_SIZE, n_ground_truth_points=32)
     yield env
     env.close()
 

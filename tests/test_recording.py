@@ -24,7 +24,7 @@ make_env = functools.partial(MWSuiteEnv, image_size=64, n_ground_truth_points=16
 def tiny_suite(tmp_path_factory):
     root = tmp_path_factory.mktemp("suite")
     record = functools.partial(
-        record_expert_datasets, make_env, make_mw_expert, [TASK], root, "tiny", n_demos=2, n_videos=2, fps=80
+        record_expert_datasets, make_env, make_mw_expert, [TASK], root, "tiny", n_demos=2, n_videos=2
     )
     return root, record, record()
 
@@ -34,6 +34,7 @@ def test_tiny_suite_loads_back(tiny_suite):
     demos = LeRobotDataset("local/tiny_demos", root=root / "tiny_demos")
     videos = LeRobotDataset("local/tiny_videos", root=root / "tiny_videos")
     assert demos.meta.total_episodes == 2 and videos.meta.total_episodes == 2
+    assert demos.fps == 80  # the env's control rate
     assert ACTION in demos.meta.features
     assert ACTION not in videos.meta.features  # stage 1 cannot read actions it does not have
     frame = demos[0]

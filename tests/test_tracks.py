@@ -58,7 +58,7 @@ def make_dataset(root, n_episodes=2, n_frames=24, with_video=True) -> LeRobotDat
             dataset.add_frame(frame)
         dataset.save_episode()
     dataset.finalize()
-    return dataset
+    return LeRobotDataset("local/synthetic", root=root)
 
 
 def folder_digest(root) -> str:

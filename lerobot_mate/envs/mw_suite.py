@@ -234,10 +234,11 @@ class MWSuiteEnv(gym.Env):
         """Per camera: ``(xy, visible)`` of the ground-truth points in the latest observation.
 
         ``xy`` is float32 ``(M, 2)`` in [0, 1] (x / width, y / height, of the upright image; clipped
-        when a point is outside the frame), ``visible`` is bool ``(M,)``.
+        when a point is outside the frame), ``visible`` is bool ``(M,)``. Empty when the env was made
+        with ``n_ground_truth_points=0``.
         """
         if self.n_ground_truth_points <= 0:
-            raise RuntimeError("This env was made with n_ground_truth_points=0.")
+            return {}
         if self.metaworld_obs is None:
             raise RuntimeError("Call reset() before ground_truth_points().")
         if self._gt_geoms is None:

@@ -6,7 +6,6 @@
 
 from lerobot_mate.tracks.annotate import (
     annotate_dataset,
-    camera_of_video_key,
     decode_episode,
     load_episode_tracks,
     track_vis_key,
@@ -22,7 +21,6 @@ __all__ = [
     "LKTracker",
     "TrackLabelConfig",
     "annotate_dataset",
-    "camera_of_video_key",
     "decode_episode",
     "draw_tracks",
     "load_episode_tracks",

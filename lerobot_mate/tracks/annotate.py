@@ -1,7 +1,8 @@
 """Label any LeRobotDataset's videos with point tracks: the trajectory-pretraining processor.
 
 The output is a new LeRobotDataset holding every feature of the input plus, for each video key
-``observation.images.<camera>``:
+``observation.images.<camera>`` (``observation.image`` is camera ``img``, and "image" in a camera
+name is spelled "img", see ``configuration_mate_track.camera_name``):
 
 - ``observation.tracks.<camera>``: float32 ``(T, P, 2)``, the P tracks over frames [t, t + T) of
   frame t, normalised to [0, 1] (x / width, y / height); the episode end is padded by repeating
@@ -23,45 +24,36 @@ from lerobot.datasets.dataset_tools import add_features
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.datasets.utils import write_stats
 from lerobot.datasets.video_utils import decode_video_frames
-from lerobot.utils.constants import OBS_IMAGES, OBS_PREFIX
 from tqdm.auto import tqdm
 
+# The trajectory model reads the labels, so its config owns their names.
+from lerobot_mate.policies.mate_track.configuration_mate_track import OBS_TRACK_VIS, OBS_TRACKS, camera_name
 from lerobot_mate.recording import prepare_output_dir
 from lerobot_mate.tracks.backends import TrackerBackend, make_backend
 from lerobot_mate.tracks.config import TrackLabelConfig
 from lerobot_mate.tracks.queries import double_grid, select_tracks
 
-TRACKS_PREFIX = f"{OBS_PREFIX}tracks"
-TRACK_VIS_PREFIX = f"{OBS_PREFIX}track_vis"
 # Frames decoded at once: bounds the float32 copy LeRobot's decoders return.
 DECODE_CHUNK = 128
 
 
 def tracks_key(camera: str) -> str:
-    return f"{TRACKS_PREFIX}.{camera}"
+    return f"{OBS_TRACKS}.{camera}"
 
 
 def track_vis_key(camera: str) -> str:
-    return f"{TRACK_VIS_PREFIX}.{camera}"
-
-
-def camera_of_video_key(video_key: str) -> str:
-    """``observation.images.<camera>`` -> ``<camera>``; other video keys (``observation.image``) -> the rest."""
-    prefix = f"{OBS_IMAGES}."
-    if video_key.startswith(prefix):
-        return video_key.removeprefix(prefix)
-    return video_key.removeprefix(OBS_PREFIX).replace(".", "_")
+    return f"{OBS_TRACK_VIS}.{camera}"
 
 
 def video_cameras(meta: LeRobotDatasetMetadata) -> dict[str, str]:
-    """``{camera: video key}``; raises if the dataset stores no videos."""
+    """``{camera: video key}`` (camera names as the trajectory model spells them); raises if there are no videos."""
     if not meta.video_keys:
         kinds = {key: feature["dtype"] for key, feature in meta.features.items()}
         raise ValueError(
             f"The dataset at {meta.root} has no video features (dtype 'video'), so there is nothing to track. "
             f"Its features are {kinds}."
         )
-    return {camera_of_video_key(key): key for key in meta.video_keys}
+    return {camera_name(key): key for key in meta.video_keys}
 
 
 def decode_episode(dataset: LeRobotDataset, episode_index: int, video_key: str) -> np.ndarray:
@@ -96,13 +88,13 @@ def load_episode_tracks(dataset: LeRobotDataset, episode_index: int, camera: str
 def label_episode(
     backend: TrackerBackend,
     frames: np.ndarray | None,
-    camera: str,
+    video_key: str,
     episode_index: int,
     config: TrackLabelConfig,
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Tracks (N, T, P, 2) float32 and visibility (N, T, P) float32 of one episode and camera."""
-    candidate_tracks, candidate_visible = backend.candidates(frames, camera, episode_index, config.horizon, rng)
+    """Tracks (N, T, P, 2) float32 and visibility (N, T, P) float32 of one episode and video key."""
+    candidate_tracks, candidate_visible = backend.candidates(frames, video_key, episode_index, config.horizon, rng)
     grid = double_grid(config.grid_size)
     tracks, visible = [], []
     for window_tracks, window_visible in zip(candidate_tracks, candidate_visible, strict=True):
@@ -159,7 +151,7 @@ def annotate_dataset(
     for episode_index in tqdm(range(dataset.meta.total_episodes), desc="labelling tracks", unit="ep"):
         for camera, video_key in cameras.items():
             frames = decode_episode(dataset, episode_index, video_key) if backend.needs_frames else None
-            tracks, visible = label_episode(backend, frames, camera, episode_index, config, rng)
+            tracks, visible = label_episode(backend, frames, video_key, episode_index, config, rng)
             labels[tracks_key(camera)][episode_index] = tracks
             labels[track_vis_key(camera)][episode_index] = visible
             running[tracks_key(camera)].update(tracks.reshape(-1, 2))

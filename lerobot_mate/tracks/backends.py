@@ -16,7 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
-from lerobot_mate.recording import load_ground_truth
+from lerobot_mate.recording import ground_truth_camera, load_ground_truth
 from lerobot_mate.tracks.lk import LKConfig, LKTracker
 from lerobot_mate.tracks.config import TrackLabelConfig
 from lerobot_mate.tracks.queries import double_grid, sample_queries
@@ -33,7 +33,7 @@ class TrackerBackend(Protocol):
     needs_frames: bool  # whether candidates() reads the decoded video
 
     def candidates(
-        self, frames: np.ndarray | None, camera: str, episode_index: int, horizon: int, rng: np.random.Generator
+        self, frames: np.ndarray | None, video_key: str, episode_index: int, horizon: int, rng: np.random.Generator
     ) -> tuple[list[np.ndarray], list[np.ndarray]]: ...
 
 
@@ -47,7 +47,7 @@ class LKBackend:
         self.n_random_queries = n_random_queries
         self.tracker = LKTracker(lk)
 
-    def candidates(self, frames, camera, episode_index, horizon, rng):
+    def candidates(self, frames, video_key, episode_index, horizon, rng):
         queries = [sample_queries(self.grid, self.n_random_queries, rng) for _ in range(len(frames))]
         return self.tracker.track_windows(frames, queries, horizon)
 
@@ -60,8 +60,9 @@ class SimBackend:
     def __init__(self, dataset_root: str | Path):
         self.dataset_root = Path(dataset_root)
 
-    def candidates(self, frames, camera, episode_index, horizon, rng):
+    def candidates(self, frames, video_key, episode_index, horizon, rng):
         ground_truth = load_ground_truth(self.dataset_root, episode_index)
+        camera = ground_truth_camera(video_key)
         if camera not in ground_truth:
             raise KeyError(
                 f"Episode {episode_index} of {self.dataset_root} has ground-truth tracks for cameras "
@@ -98,7 +99,7 @@ class CoTrackerBackend:
         self.grid = double_grid(grid_size)
         self.n_random_queries = n_random_queries
 
-    def candidates(self, frames, camera, episode_index, horizon, rng):
+    def candidates(self, frames, video_key, episode_index, horizon, rng):
         torch = self._torch
         n_frames, height, width = frames.shape[:3]
         video = torch.from_numpy(frames).permute(0, 3, 1, 2).float().to(self.device)  # (N, 3, H, W), 0-255

@@ -27,7 +27,7 @@ class LKConfig:
         epsilon: LK stops iterating once a step is smaller than this, in pixels.
     """
 
-    win_size: int = 9
+    win_size: int = 15
     max_level: int = 3
     fb_threshold: float = 1.0
     min_eigen_threshold: float = 1e-3

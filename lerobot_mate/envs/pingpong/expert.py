@@ -12,8 +12,8 @@ the bounce use the exact post-bounce ball state):
 4. inverse kinematics (gantry + arm) for the paddle at the start of the swing, at contact and after the
    follow-through; the first candidate all three of which are reachable is the plan.
 
-The joint targets then hold the swing-start pose and sweep linearly through the contact pose at
-contact time, so the paddle meets the ball at the planned point with the planned velocity.
+The joint targets then hold the swing-start pose and accelerate through the contact pose at contact
+time, so the paddle meets the ball at the planned point with the planned velocity.
 """
 
 from __future__ import annotations
@@ -27,15 +27,20 @@ from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
 from lerobot_mate.robots.z1_gantry_model import Z1GantryKinematics
 
 _PREDICTION_HORIZON = 1.3  # s: covers the rest of any serve's approach
-_RETURN_DT = 0.01  # s: step of the return-flight predictions (smooth flight, no bounce)
+_RETURN_DT = 0.02  # s: step of the return-flight predictions (smooth flight, no bounce: < 1 mm error)
 _NEWTON_STEP = 1e-3  # m/s: finite-difference step on the outgoing velocity
 _IK_TOLERANCE = 6e-3  # IK residual (m, plus 0.3 x the normal error in rad) accepted as reached
 
 
 @dataclass(frozen=True)
 class StrokePlan:
-    """Joint targets of one stroke: hold ``start`` until ``hit_time - swing_time``, sweep linearly to ``contact``
-    at ``hit_time``, then on to ``finish`` over the follow-through."""
+    """Joint targets of one stroke: hold ``start`` until ``hit_time - swing_time``, accelerate uniformly from rest
+    to reach ``contact`` at ``hit_time`` (so the swing's speed peaks at contact), then carry on at that speed
+    to ``finish`` over the follow-through.
+
+    Starting from rest rather than with a jump in velocity keeps the drives' tracking transient out of the
+    contact, so the paddle meets the ball at the planned speed.
+    """
 
     hit_time: float
     start: np.ndarray
@@ -49,7 +54,7 @@ class StrokePlan:
         if time <= swing_start:
             return self.start
         if time <= self.hit_time:
-            return self.start + (time - swing_start) / self.swing_time * (self.contact - self.start)
+            return self.start + ((time - swing_start) / self.swing_time) ** 2 * (self.contact - self.start)
         fraction = min(1.0, (time - self.hit_time) / self.follow_through_time)
         return self.contact + fraction * (self.finish - self.contact)
 
@@ -64,8 +69,8 @@ class PingPongExpert:
         env: the env (wrapped or not).
         landing_target: (x, y) aim point of the return on the opponent's half (m); the default is the
             middle of that half.
-        return_flight_times: candidate flight times (s) from contact to landing; the slowest stroke that
-            clears the net is chosen.
+        return_flight_times: candidate flight times (s, rounded to 20 ms) from contact to landing; the
+            slowest stroke that clears the net is chosen.
         min_return_net_clearance: the return must pass this far above the net (m).
         preferred_hit_x: hitting plane (m) tried first; other points in the hitting zone follow by
             distance from it.
@@ -79,13 +84,13 @@ class PingPongExpert:
         self,
         env: gym.Env,
         landing_target: tuple[float, float] = (0.70, 0.0),
-        return_flight_times: tuple[float, ...] = (0.55, 0.65, 0.75, 0.85),
+        return_flight_times: tuple[float, ...] = (0.56, 0.66, 0.76, 0.86),
         min_return_net_clearance: float = 0.08,
-        preferred_hit_x: float = -1.62,
+        preferred_hit_x: float = -1.5,
         max_hit_candidates: int = 8,
         swing_time: float = 0.10,
         follow_through_time: float = 0.05,
-        replan_interval: float = 0.05,
+        replan_interval: float = 0.1,
     ):
         self.env = env.unwrapped
         self.flight_model: BallFlightModel = self.env.flight_model
@@ -96,7 +101,7 @@ class PingPongExpert:
         )
         if not 0 < landing_target[0] < self.flight_model.table.half_length:
             raise ValueError(f"landing_target x must be on the opponent's half (0, {self.flight_model.table.half_length})")
-        self.return_flight_times = np.asarray(return_flight_times, dtype=np.float64)
+        self.return_flight_times = np.round(np.asarray(return_flight_times, dtype=np.float64) / _RETURN_DT) * _RETURN_DT
         self.min_return_net_clearance = min_return_net_clearance
         self.preferred_hit_x = preferred_hit_x
         self.max_hit_candidates = max_hit_candidates
@@ -133,11 +138,11 @@ class PingPongExpert:
         candidates = np.flatnonzero(usable)
         if candidates.size == 0:
             return None
-        order = candidates[np.argsort(np.abs(flight.positions[candidates, 0, 0] - self.preferred_hit_x))]
-        # Spread the tries along the path rather than testing neighbouring samples.
-        stride = max(1, len(order) // self.max_hit_candidates)
+        # Try points spread along the usable stretch of the path, nearest the preferred plane first.
+        spread = candidates[np.unique(np.linspace(0, len(candidates) - 1, self.max_hit_candidates).round().astype(int))]
+        order = spread[np.argsort(np.abs(flight.positions[spread, 0, 0] - self.preferred_hit_x))]
         initial = self._plan.contact if self._plan is not None else self.env.scene.robot_positions()
-        for index in order[::stride][: self.max_hit_candidates]:
+        for index in order:
             stroke = self._stroke_for(
                 flight.positions[index, 0], flight.velocities[index, 0], flight.spins[index, 0], initial
             )
@@ -156,13 +161,20 @@ class PingPongExpert:
         normal, paddle_speed = solution
         face_at_contact = ball_position - self.flight_model.table.ball_radius * normal
         poses = []
-        for offset in (-self.swing_time, 0.0, self.follow_through_time):
-            q, residual = self.kinematics.solve_ik(face_at_contact + offset * paddle_speed * normal, normal, initial)
-            if residual > _IK_TOLERANCE:
+        # Uniform acceleration from rest covers half the contact speed times the swing time.
+        for offset in (0.0, -0.5 * self.swing_time, self.follow_through_time):
+            target = face_at_contact + offset * paddle_speed * normal
+            # The previous solution is the natural start; the ready pose gets the arm out of a bad branch.
+            for start in (initial, self.limits.home_position):
+                q, residual = self.kinematics.solve_ik(target, normal, start)
+                if residual <= _IK_TOLERANCE:
+                    break
+            else:
                 return None
             poses.append(q)
-            initial = q
-        return tuple(poses)
+            initial = poses[0]
+        contact, start, finish = poses
+        return start, contact, finish
 
     def solve_return(self, ball_position, ball_velocity, ball_spin) -> tuple[np.ndarray, float] | None:
         """Paddle normal and speed along it that send the ball to ``landing_target``, or None.
@@ -173,8 +185,9 @@ class PingPongExpert:
         """
         bounce = self.flight_model.paddle_bounce
         outgoing_spin = np.zeros((len(self.return_flight_times), 3))
-        for _ in range(2):
-            outgoing, clearance = self._aim(ball_position, outgoing_spin)
+        outgoing = None
+        for newton_iterations in (3, 1):  # the second pass only corrects for the changed spin
+            outgoing, clearance = self._aim(ball_position, outgoing_spin, outgoing, newton_iterations)
             strokes = [self._invert_paddle_bounce(ball_velocity, ball_spin, v_out) for v_out in outgoing]
             for index, (normal, speed) in enumerate(strokes):
                 _, spin_out = bounce.apply(ball_velocity[None], ball_spin[None], normal, speed * normal)
@@ -190,17 +203,19 @@ class PingPongExpert:
         best = min(feasible, key=lambda index: abs(strokes[index][1]))
         return strokes[best]
 
-    def _aim(self, ball_position, outgoing_spin) -> tuple[np.ndarray, np.ndarray]:
+    def _aim(self, ball_position, outgoing_spin, initial_velocity, iterations: int) -> tuple[np.ndarray, np.ndarray]:
         """Outgoing velocities ``(K, 3)`` that land on the target after each candidate flight time, and
-        their net clearances ``(K,)``, by Newton's method on the flight model (no table bounce)."""
+        their net clearances ``(K,)``, by Newton's method on the flight model (no table bounce), from
+        ``initial_velocity`` or, if None, the drag-free ballistic solution."""
         model = self.flight_model
         flight_times = self.return_flight_times
         n_times = len(flight_times)
-        # Drag-free ballistic start: p + v T + g T^2 / 2 = target.
-        velocity = (self.landing_target - ball_position) / flight_times[:, None] - 0.5 * model.gravity * flight_times[:, None]
+        velocity = initial_velocity
+        if velocity is None:  # p + v T + g T^2 / 2 = target
+            velocity = (self.landing_target - ball_position) / flight_times[:, None] - 0.5 * model.gravity * flight_times[:, None]
         landing_index = np.round(flight_times / _RETURN_DT).astype(int)
         probes = np.concatenate([np.zeros((1, 3)), _NEWTON_STEP * np.eye(3)])  # base + one step per axis
-        for _ in range(3):
+        for _ in range(iterations):
             trial = (velocity[:, None, :] + probes[None]).reshape(-1, 3)  # (K * 4, 3)
             flight = model.predict(
                 np.broadcast_to(ball_position, trial.shape),
@@ -214,10 +229,8 @@ class PingPongExpert:
             error = landed[:, 0] - self.landing_target  # (K, 3)
             jacobian = (landed[:, 1:] - landed[:, :1]).transpose(0, 2, 1) / _NEWTON_STEP  # (K, 3, 3)
             velocity = velocity - np.linalg.solve(jacobian, error[..., None])[..., 0]
-        clearance = model.predict(
-            np.broadcast_to(ball_position, velocity.shape), velocity, outgoing_spin, flight_times.max(),
-            dt=_RETURN_DT, table_bounces=False,
-        ).net_clearance
+        # Clearance of the last iterate; the final Newton update moves the path by well under a millimetre.
+        clearance = flight.net_clearance.reshape(n_times, 4)[:, 0]
         return velocity, np.nan_to_num(clearance, nan=-np.inf)
 
     def _invert_paddle_bounce(self, ball_velocity, ball_spin, outgoing) -> tuple[np.ndarray, float]:

@@ -24,9 +24,9 @@ _PREDICTION_HORIZON = 1.6  # s: longer than any serve needs to reach and pass th
 class HittingZone:
     """Where the robot can meet the ball comfortably (world frame, ball centre, metres)."""
 
-    x_range: tuple[float, float] = (-1.90, -1.45)
-    """Fore-aft band behind the robot's end line (-1.37) that the paddle reaches at speed."""
-    z_range: tuple[float, float] = (0.88, 1.30)
+    x_range: tuple[float, float] = (-1.90, -1.25)
+    """Fore-aft band around the robot's end line (-1.37) that the paddle reaches at speed."""
+    z_range: tuple[float, float] = (0.85, 1.30)
     """Heights the paddle reaches with its face towards the opponent."""
     y_limit: float = 0.75
     """Largest lateral offset (the gantry's travel is +-0.8 m)."""

@@ -13,7 +13,7 @@
 
   World frame = the table-tennis cell: origin on the floor under the table centre, x towards the
   opponent, z up. The gantry's lateral axis (gantry_y) runs along the robot's baseline behind the
-  table; its fore-aft axis (gantry_x) rides on it and carries the arm base 0.62 m above the floor.
+  table; its fore-aft axis (gantry_x) rides on it and carries the arm base 0.50 m above the floor.
 
   Servos: each joint has a position actuator (stiffness kp, no damping) and a velocity actuator
   (damping kv) so the drive computes tau = kp (q_ref - q) + kv (qd_ref - qd), as the Z1's low-level
@@ -68,12 +68,12 @@
 
       <body name="gantry_forward_carriage" pos="0 0 0.06">
         <inertial pos="0 0 0.08" mass="3.0" diaginertia="0.03 0.03 0.02"/>
-        <joint name="gantry_x" class="rail" axis="1 0 0" range="-0.3 0.3" actuatorfrcrange="-150 150"/>
+        <joint name="gantry_x" class="rail" axis="1 0 0" range="-0.35 0.35" actuatorfrcrange="-150 150"/>
         <geom class="gantry_frame" type="box" pos="0 0 0.02" size="0.10 0.10 0.02"/>
-        <geom class="gantry_frame" type="cylinder" pos="0 0 0.11" size="0.05 0.07"/>
+        <geom class="gantry_frame" type="cylinder" pos="0 0 0.05" size="0.05 0.01"/>
 
-        <!-- Z1 base (link00), 0.62 m above the floor. -->
-        <body name="link00" pos="0 0 0.18">
+        <!-- Z1 base (link00), 0.50 m above the floor. -->
+        <body name="link00" pos="0 0 0.06">
           <inertial pos="-0.0033 -0.0001 0.025" mass="0.472" diaginertia="0.00053 0.00042 0.00038"/>
           <geom class="link" type="cylinder" pos="0 0 0.029" size="0.045 0.029"/>
 
@@ -140,14 +140,14 @@
 
   <!-- Position half of each servo, in the order of the 8-D action/agent_pos vector. -->
   <actuator>
-    <general name="gantry_x" class="rail_stiffness" joint="gantry_x" ctrlrange="-0.3 0.3"/>
-    <general name="gantry_y" class="rail_stiffness" joint="gantry_y" ctrlrange="-0.8 0.8"/>
-    <general name="joint1" class="arm_stiffness" joint="joint1" ctrlrange="-2.61799 2.61799"/>
-    <general name="joint2" class="arm_stiffness" joint="joint2" ctrlrange="0 2.96706"/>
-    <general name="joint3" class="arm_stiffness" joint="joint3" ctrlrange="-2.87979 0"/>
-    <general name="joint4" class="wrist_stiffness" joint="joint4" ctrlrange="-1.51844 1.51844"/>
-    <general name="joint5" class="wrist_stiffness" joint="joint5" ctrlrange="-1.3439 1.3439"/>
-    <general name="joint6" class="wrist_stiffness" joint="joint6" ctrlrange="-2.79253 2.79253"/>
+    <general name="gantry_x" class="rail_stiffness" joint="gantry_x"/>
+    <general name="gantry_y" class="rail_stiffness" joint="gantry_y"/>
+    <general name="joint1" class="arm_stiffness" joint="joint1"/>
+    <general name="joint2" class="arm_stiffness" joint="joint2"/>
+    <general name="joint3" class="arm_stiffness" joint="joint3"/>
+    <general name="joint4" class="wrist_stiffness" joint="joint4"/>
+    <general name="joint5" class="wrist_stiffness" joint="joint5"/>
+    <general name="joint6" class="wrist_stiffness" joint="joint6"/>
     <!-- Velocity half: ctrl = reference joint velocity. -->
     <velocity name="gantry_x_damping" joint="gantry_x" kv="800"/>
     <velocity name="gantry_y_damping" joint="gantry_y" kv="1200"/>
@@ -163,7 +163,7 @@
     <!-- Per-joint speed limits (m/s for the rails, rad/s for the arm), in actuator order. The Z1 joints
          are limited to 3.1415 rad/s; the rails to speeds typical of belt-driven linear axes. -->
     <numeric name="max_velocity" data="2.0 2.5 3.1415 3.1415 3.1415 3.1415 3.1415 3.1415"/>
-    <!-- Ready pose: rails centred, Z1 at menagerie's "home" keyframe (paddle face forward, 0.91 m up). -->
+    <!-- Ready pose: rails centred, Z1 at menagerie's "home" keyframe (paddle face forward, 0.79 m up). -->
     <numeric name="home_position" data="0 0 0 0.785 -0.261 -0.523 0 0"/>
   </custom>
 </mujoco>

@@ -1,0 +1,268 @@
+"""The few-demo benchmark grid: cells (suite, variant, seed), each one JSON, resumable.
+
+A cell makes (or reuses) the suite's datasets and track labels, trains the variant's trajectory model
+(shared by the seeds of a variant, as ATM shares one track transformer across policy seeds), trains
+the policy with ``lerobot-train`` and evaluates every task with ``lerobot-eval``. Everything goes
+through LeRobot's CLIs in subprocesses; finished stages are reused, finished cells are skipped.
+"""
+
+import json
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+PRESETS = REPO / "configs" / "policy"
+BIN = Path(sys.executable).parent
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Sizes of one benchmark scale; ``cpu`` keeps a cell well under an hour on 2 cores."""
+
+    name: str
+    n_demos: int
+    n_videos: int
+    image_size: int
+    episode_length: int
+    eval_episodes: int
+    track_steps: int
+    policy_steps: int
+    batch_size: int
+    track_flags: tuple[str, ...] = ()
+    policy_flags: tuple[str, ...] = ()
+    act_flags: tuple[str, ...] = ()
+    diffusion_flags: tuple[str, ...] = ()
+    tasks: tuple[str, ...] | None = None  # None = the suite's default tasks
+
+
+def _flags(prefix: str, **values) -> tuple[str, ...]:
+    return tuple(f"--policy.{prefix}{key}={value}" for key, value in values.items())
+
+
+PROFILES = {
+    "toy": Profile(
+        name="toy", n_demos=2, n_videos=2, image_size=32, episode_length=10, eval_episodes=1,
+        track_steps=2, policy_steps=2, batch_size=4, tasks=("reach-v3",),
+        track_flags=_flags("track_transformer.", dim=32, depth=2, heads=2, dim_head=16, ffn_hidden_dim=64,
+                           image_size=32, patch_size=8),
+        policy_flags=_flags("", image_size=32, patch_size=8, n_obs_steps=2, spatial_depth=1, temporal_depth=1,
+                            spatial_dim=32, temporal_dim=32, head_hidden_dim=32),
+        act_flags=_flags("", dim_model=32, n_heads=2, dim_feedforward=64, n_encoder_layers=1, chunk_size=4,
+                         n_action_steps=4),
+        diffusion_flags=_flags("", down_dims="[16,32]", diffusion_step_embed_dim=16, num_inference_steps=2,
+                               horizon=8, n_action_steps=4, spatial_softmax_num_keypoints=8),
+    ),
+    "cpu": Profile(
+        name="cpu", n_demos=10, n_videos=50, image_size=64, episode_length=200, eval_episodes=10,
+        track_steps=3000, policy_steps=3000, batch_size=32,
+        track_flags=_flags("track_transformer.", dim=128, depth=4, heads=4, dim_head=32, ffn_hidden_dim=512,
+                           image_size=64, patch_size=8),
+        policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=4, spatial_depth=2, temporal_depth=2,
+                            head_hidden_dim=256),
+        act_flags=_flags("", dim_model=256, n_heads=4, dim_feedforward=1024, chunk_size=20, n_action_steps=20),
+        diffusion_flags=_flags("", down_dims="[64,128,256]", num_inference_steps=10, horizon=16, n_action_steps=8),
+    ),
+    "paper": Profile(
+        name="paper", n_demos=10, n_videos=50, image_size=128, episode_length=500, eval_episodes=20,
+        track_steps=100_000, policy_steps=50_000, batch_size=128,
+    ),
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A benchmark suite: how to record its data and which env evaluates it."""
+
+    name: str
+    tasks: tuple[str, ...]
+    record: Callable[..., dict]  # record(root, name, tasks, profile) -> {"demos": ds, "videos": ds}
+    env_flags: Callable[[str, Profile], list[str]]  # (task, profile) -> lerobot-eval --env.* flags
+
+
+def _record_metaworld(root: Path, name: str, tasks, profile: Profile) -> dict:
+    from lerobot_mate.envs.mw_suite import MWSuiteEnv, make_mw_expert
+    from lerobot_mate.recording import record_expert_datasets
+
+    return record_expert_datasets(
+        make_env=partial(MWSuiteEnv, image_size=profile.image_size),
+        make_expert=make_mw_expert, tasks=tasks, root=root, name=name, n_demos=profile.n_demos,
+        n_videos=profile.n_videos, fps=MWSuiteEnv.metadata["render_fps"], robot_type="sawyer",
+    )  # fmt: skip
+
+
+def _metaworld_env_flags(task: str, profile: Profile) -> list[str]:
+    return ["--env.type=mwsuite", f"--env.task={task}", f"--env.image_size={profile.image_size}",
+            f"--env.episode_length={profile.episode_length}"]  # fmt: skip
+
+
+def _suites() -> dict[str, Suite]:
+    from lerobot_mate.envs.mw_suite import FEW_DEMO_TASKS
+
+    return {"metaworld": Suite("metaworld", tuple(FEW_DEMO_TASKS), _record_metaworld, _metaworld_env_flags)}
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A row of the paper's tables: which policy, and which trajectory-model preset (None: no tracks)."""
+
+    name: str
+    policy_type: str
+    track_preset: str | None
+
+    def policy_flags(self, profile: Profile) -> list[str]:
+        if self.policy_type == "act":
+            return ["--policy.pretrained_backbone_weights=null", *profile.act_flags]
+        if self.policy_type == "diffusion":
+            return [*profile.diffusion_flags]
+        flags = list(profile.policy_flags)
+        return flags if self.track_preset else [*flags, "--policy.use_tracks=false"]
+
+
+VARIANTS = {
+    "bc": Variant("bc", "mate", None),
+    **{name: Variant(name, "mate", name) for name in ("baseline", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate")},
+    "act": Variant("act", "act", None),
+    "diffusion": Variant("diffusion", "diffusion", None),
+}
+
+
+@dataclass
+class Grid:
+    """Where a grid lives: data and stage outputs under ``work``, one JSON per cell under ``cells``."""
+
+    work: Path
+    cells: Path
+    tracker: str = "lk"
+    log: Callable[[str], None] = field(default=print)
+
+    def cell_path(self, suite: str, profile: str, variant: str, seed: int) -> Path:
+        return self.cells / f"{suite}__{profile}__{variant}__seed{seed}.json"
+
+    def run_cell(self, suite_name: str, profile: Profile, variant_name: str, seed: int) -> dict:
+        path = self.cell_path(suite_name, profile.name, variant_name, seed)
+        if path.is_file():
+            self.log(f"[grid] {path.name}: done, skipped")
+            return json.loads(path.read_text())
+        suite, variant = _suites()[suite_name], VARIANTS[variant_name]
+        tasks = profile.tasks or suite.tasks
+        started = time.perf_counter()
+        demos, videos = self.datasets(suite, profile, tasks)
+        track_dir, track_seconds, routing = None, 0.0, {}
+        if variant.track_preset:
+            track_dir, track_seconds = self.train_track_model(suite, profile, variant.track_preset, videos)
+            routing = final_routing(self.track_model_dir(suite, profile, variant.track_preset) / "telemetry.jsonl")
+        cell_dir = self.work / f"{suite.name}_{profile.name}" / "cells" / f"{variant.name}_seed{seed}"
+        flags = variant.policy_flags(profile)
+        if track_dir is not None:
+            flags.append(f"--policy.track_model_path={track_dir}")
+        policy_dir, policy_seconds = self.train(variant.policy_type, demos, cell_dir / "train", profile.policy_steps, profile, seed, flags)
+        per_task = {task: self.evaluate(policy_dir, suite, task, profile, seed, cell_dir / "eval" / task) for task in tasks}
+        cell = {
+            "suite": suite.name, "profile": asdict(profile), "variant": variant.name, "seed": seed,
+            "policy_type": variant.policy_type, "track_preset": variant.track_preset,
+            "track_steps": profile.track_steps if track_dir else 0, "policy_steps": profile.policy_steps,
+            "per_task_success": per_task, "success": float(np.mean(list(per_task.values()))),
+            "train_seconds": {"track_model": track_seconds, "policy": policy_seconds},
+            "cell_seconds": time.perf_counter() - started, "routing": routing,
+            "machine": machine(), "command": " ".join(sys.argv),
+        }  # fmt: skip
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(cell, indent=2) + "\n")
+        self.log(f"[grid] {path.name}: success {cell['success']:.1f}%")
+        return cell
+
+    def datasets(self, suite: Suite, profile: Profile, tasks) -> tuple[Path, Path]:
+        """Demos and track-labelled videos of the suite at this profile; recorded once."""
+        from lerobot_mate.tracks import annotate_dataset
+        from lerobot_mate.tracks.config import TrackLabelConfig
+
+        root = self.work / f"{suite.name}_{profile.name}" / "data"
+        name = suite.name
+        demos, videos, labelled = root / f"{name}_demos", root / f"{name}_videos", root / f"{name}_videos_tracks"
+        if not (demos / "meta" / "info.json").is_file() or not (videos / "meta" / "info.json").is_file():
+            self.log(f"[grid] recording {suite.name} ({len(tasks)} tasks) into {root}")
+            suite.record(root, name, tasks, profile)
+        if not (labelled / "meta" / "info.json").is_file():
+            self.log(f"[grid] labelling tracks ({self.tracker}) into {labelled}")
+            annotate_dataset(f"local/{name}_videos", videos, labelled, config=TrackLabelConfig(backend=self.tracker))
+        return demos, labelled
+
+    def track_model_dir(self, suite: Suite, profile: Profile, preset: str) -> Path:
+        return self.work / f"{suite.name}_{profile.name}" / "track_models" / preset
+
+    def train_track_model(self, suite: Suite, profile: Profile, preset: str, videos: Path) -> tuple[Path, float]:
+        out = self.track_model_dir(suite, profile, preset)
+        flags = [f"--config_path={PRESETS / f'{preset}.json'}", *profile.track_flags,
+                 f"--policy.telemetry_path={out / 'telemetry.jsonl'}"]  # fmt: skip
+        return self.train("mate_track", videos, out / "train", profile.track_steps, profile, 0, flags)
+
+    def train(self, policy_type: str, dataset: Path, output_dir: Path, steps: int, profile: Profile, seed: int, flags) -> tuple[Path, float]:
+        checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
+        timing = output_dir.parent / f"{output_dir.name}_seconds.json"
+        if checkpoint.is_dir() and timing.is_file():
+            return checkpoint, json.loads(timing.read_text())["seconds"]
+        if output_dir.exists():  # an interrupted run: LeRobot refuses an existing output_dir
+            resume = checkpoint / "train_config.json"
+            cmd = [str(BIN / "lerobot-train"), f"--config_path={resume}", "--resume=true"] if resume.is_file() else None
+            if cmd is None:
+                raise FileExistsError(f"{output_dir} holds an unfinished run without a checkpoint; remove it to retrain.")
+        else:
+            cmd = [
+                str(BIN / "lerobot-train"), f"--policy.type={policy_type}", "--policy.device=cpu",
+                "--policy.push_to_hub=false", f"--dataset.repo_id=local/{dataset.name}", f"--dataset.root={dataset}",
+                f"--output_dir={output_dir}", f"--steps={steps}", f"--batch_size={profile.batch_size}",
+                "--num_workers=2", f"--save_freq={max(1, steps // 4)}", f"--log_freq={max(1, steps // 20)}",
+                f"--seed={seed}", "--wandb.enable=false", *flags,
+            ]  # fmt: skip
+        started = time.perf_counter()
+        self._run(cmd, output_dir.parent / f"{output_dir.name}.log")
+        seconds = time.perf_counter() - started
+        timing.write_text(json.dumps({"seconds": seconds}))
+        return checkpoint, seconds
+
+    def evaluate(self, policy_dir: Path, suite: Suite, task: str, profile: Profile, seed: int, out: Path) -> float:
+        info = out / "eval_info.json"
+        if not info.is_file():
+            cmd = [str(BIN / "lerobot-eval"), f"--policy.path={policy_dir}", f"--output_dir={out}",
+                   f"--eval.n_episodes={profile.eval_episodes}", "--eval.batch_size=1", f"--seed={seed}",
+                   *suite.env_flags(task, profile)]  # fmt: skip
+            if out.exists():  # an interrupted eval leaves a folder LeRobot would not overwrite
+                for stale in sorted(out.rglob("*"), reverse=True):
+                    stale.unlink() if stale.is_file() else stale.rmdir()
+                out.rmdir()
+            self._run(cmd, out.parent / f"{task}.log")
+        return float(json.loads(info.read_text())["overall"]["pc_success"])
+
+    def _run(self, cmd: list[str], log_file: Path) -> None:
+        log_file.parent.mkdir(parents=True, exist_ok=True)
+        self.log(f"[grid] $ {' '.join(cmd)}  (log: {log_file})")
+        with log_file.open("w") as log:
+            result = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT)
+        if result.returncode != 0:
+            tail = log_file.read_text()[-2000:]
+            raise RuntimeError(f"{cmd[0]} failed (exit {result.returncode}); see {log_file}:\n{tail}")
+
+
+def final_routing(telemetry: Path, last_rows: int = 10) -> dict[str, float]:
+    """Mean of the last telemetry rows' load scores: overall and per layer."""
+    if not telemetry.is_file():
+        return {}
+    from lerobot_mate.routing_analysis import read_telemetry
+
+    log = read_telemetry(telemetry)
+    return {k: float(np.nanmean(v[-last_rows:])) for k, v in log.items() if "load" in k}
+
+
+def machine() -> dict[str, str | int]:
+    import os
+
+    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count() or 0, "python": platform.python_version()}  # fmt: skip

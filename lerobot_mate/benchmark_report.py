@@ -1,0 +1,109 @@
+"""Turn benchmark cells into ``benchmarks/RESULTS.md``: the paper's Table 1 and Table 2 layouts."""
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+# The paper's averages over the four LIBERO suites (10 demos per task), for comparison only:
+# a different benchmark (LIBERO, 128 px, 20 rollouts per task) and a far larger compute budget.
+PAPER_TABLE1 = {"bc": 37.50, "baseline": 54.92, "mate": 59.67}
+PAPER_TABLE2 = {"baseline": 54.92, "switch_moe": 52.88, "cosine_moe": 53.25, "cosine_moe_tn": 54.0, "mm_moe": 52.75, "mate": 59.67}
+PAPER_PINGPONG = {"baseline": 76.0, "mate": 85.0}
+TABLE1_ROWS = ("bc", "act", "diffusion", "baseline", "mate")
+TABLE2_ROWS = ("baseline", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate")
+FIGURES = ("routing_load.png", "expert_assignment.png")
+
+
+def load_cells(cells_dir: str | Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(Path(cells_dir).glob("*.json"))]
+
+
+def _mean_std(values: list[float]) -> str:
+    if not values:
+        return "-"
+    return f"{np.mean(values):.1f} ± {np.std(values):.1f}" if len(values) > 1 else f"{values[0]:.1f}"
+
+
+def _table(cells: list[dict], suite: str, profile: str, rows, paper: dict[str, float]) -> list[str]:
+    chosen = [c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile]
+    tasks = sorted({t for c in chosen for t in c["per_task_success"]})
+    by_variant = defaultdict(list)
+    for cell in chosen:
+        by_variant[cell["variant"]].append(cell)
+    lines = ["| method | " + " | ".join(tasks) + " | average | seeds | paper (LIBERO avg) |",
+             "|---|" + "---|" * (len(tasks) + 3)]  # fmt: skip
+    for variant in rows:
+        runs = by_variant.get(variant, [])
+        if not runs:
+            continue
+        per_task = [_mean_std([r["per_task_success"][t] for r in runs if t in r["per_task_success"]]) for t in tasks]
+        reference = f"{paper[variant]:.2f}" if variant in paper else ""
+        lines.append(f"| {variant} | " + " | ".join(per_task) + f" | {_mean_std([r['success'] for r in runs])} | "
+                     f"{len(runs)} | {reference} |")  # fmt: skip
+    return lines
+
+
+def _average(cells: list[dict], suite: str, profile: str, variant: str) -> float | None:
+    values = [c["success"] for c in cells if c["suite"] == suite and c["profile"]["name"] == profile and c["variant"] == variant]
+    return float(np.mean(values)) if values else None
+
+
+def _orderings(cells: list[dict], suite: str, profile: str) -> list[str]:
+    """The paper's claims, checked on our cells: held, did not hold, or not measured yet."""
+    avg = {v: _average(cells, suite, profile, v) for v in TABLE2_ROWS + ("bc",)}
+    claims = [("mate", "baseline", ">", "MATE beats the dense trajectory-guided baseline (+4.75 in the paper)"),
+              ("switch_moe", "baseline", "<", "a plain Switch-MoE does worse than the baseline"),
+              ("baseline", "bc", ">", "trajectory guidance beats plain BC")]  # fmt: skip
+    lines = []
+    for a, b, op, text in claims:
+        if avg[a] is None or avg[b] is None:
+            lines.append(f"- {text}: not measured yet ({a} or {b} missing).")
+            continue
+        held = avg[a] > avg[b] if op == ">" else avg[a] < avg[b]
+        lines.append(f"- {text}: **{'holds' if held else 'does not hold'}** here ({a} {avg[a]:.1f} vs {b} {avg[b]:.1f}).")
+    return lines
+
+
+def _routing(cells: list[dict], suite: str, profile: str) -> list[str]:
+    lines = ["| variant | route load | processed load |", "|---|---|---|"]
+    seen = set()
+    for cell in cells:
+        key = cell["variant"]
+        if cell["suite"] != suite or cell["profile"]["name"] != profile or key in seen or not cell.get("routing"):
+            continue
+        seen.add(key)
+        lines.append(f"| {key} | {cell['routing'].get('route_load', float('nan')):.3f} | "
+                     f"{cell['routing'].get('processed_load', float('nan')):.3f} |")  # fmt: skip
+    return lines if len(lines) > 2 else []
+
+
+def render_report(cells: list[dict], figures_dir: Path | None = None) -> str:
+    out = ["# Few-demo benchmark results", "",
+           "Success rates in % (mean ± std over seeds) from `scripts/benchmark_fewdemo.py`; the paper's LIBERO averages "
+           "are shown beside ours for orientation only (different benchmark, compute and protocol).", ""]  # fmt: skip
+    if not cells:
+        return "\n".join([*out, "No finished cells yet.", ""])
+    for suite, profile in sorted({(c["suite"], c["profile"]["name"]) for c in cells}):
+        example = next(c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile)
+        out += [f"## {suite}, profile `{profile}`", "",
+                f"Profile: {json.dumps({k: v for k, v in example['profile'].items() if not k.endswith('flags')})}", "",
+                "### Table 1 layout: methods", "", *_table(cells, suite, profile, TABLE1_ROWS, PAPER_TABLE1), "",
+                "### Table 2 layout: routing designs", "", *_table(cells, suite, profile, TABLE2_ROWS, PAPER_TABLE2), "",
+                "### The paper's orderings on this suite", "", *_orderings(cells, suite, profile), ""]  # fmt: skip
+        routing = _routing(cells, suite, profile)
+        if routing:
+            out += ["### Expert balance of the trajectory models (end of training)", "", *routing, ""]
+        pingpong = {v: _average(cells, suite, profile, v) for v in PAPER_PINGPONG}
+        if suite == "pingpong" and any(v is not None for v in pingpong.values()):
+            out += ["### Ping-pong return rate", "", "| variant | ours | paper (real robot) |", "|---|---|---|"]
+            out += [f"| {v} | {'-' if r is None else f'{r:.1f}'} | {PAPER_PINGPONG[v]:.0f} |" for v, r in pingpong.items()]
+            out.append("")
+        out += ["### Machine and command", "", f"- machine: `{json.dumps(example['machine'])}`",
+                f"- command: `{example['command']}`", ""]  # fmt: skip
+    if figures_dir is not None:
+        present = [name for name in FIGURES if (figures_dir / name).is_file()]
+        if present:
+            out += ["## Figures", "", *[f"![{name}]({name})" for name in present], ""]
+    return "\n".join(out)

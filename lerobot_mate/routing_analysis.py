@@ -1,0 +1,114 @@
+"""Routing analysis for the paper's §5.3 pictures: balance over training, and experts per modality.
+
+The plots need matplotlib (the ``plot`` extra); it is imported only when drawing.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
+
+MODALITIES = ("track query", "image", "language")
+
+
+def read_telemetry(path: str | Path) -> dict[str, np.ndarray]:
+    """A ``telemetry_path`` JSONL file as arrays: ``step``, ``route_load``, ``processed_load``, ..."""
+    rows = [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+    if not rows:
+        raise ValueError(f"{path} holds no telemetry rows.")
+    keys = sorted({key for row in rows for key in row})
+    return {key: np.array([row.get(key, np.nan) for row in rows], dtype=float) for key in keys}
+
+
+def dataset_inputs(policy: MATETrackPolicy, dataset, frames: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``frames`` evenly spaced frames of the first camera, their task embeddings and labelled queries."""
+    from lerobot_mate.text_encoder import load_text_encoder
+
+    cfg = policy.config
+    image_key, (tracks_key, _) = next(iter(cfg.track_features.items()))
+    rows = [dataset[int(i)] for i in np.linspace(0, len(dataset) - 1, frames).astype(int)]
+    images = torch.stack([row[image_key] for row in rows])
+    queries = torch.stack([row[tracks_key][0, : cfg.num_track_points] for row in rows])
+    encoder = load_text_encoder(cfg.track_transformer.text_encoder, cfg.track_transformer.text_pooling)
+    return images, encoder([row["task"] for row in rows]), queries
+
+
+@torch.no_grad()
+def expert_share_by_modality(policy: MATETrackPolicy, images: torch.Tensor, text: torch.Tensor, queries: torch.Tensor) -> np.ndarray:
+    """Share of each modality's sub-token assignments that each expert receives, per MoE layer.
+
+    images (B, 3, S, S), text (B, D), queries (B, N, 2) -> array (layers, 3 modalities, experts); each
+    (layer, modality) row sums to 1. Token order is ``[track | image | text]`` (``TrackTransformer``).
+    """
+    model = policy.model.eval()
+    model(images, queries, text)
+    num_track = model.num_time_tokens * queries.shape[1]
+    spans = (slice(0, num_track), slice(num_track, num_track + model.cfg.num_image_tokens), slice(-1, None))
+    experts = model.cfg.moe.num_experts
+    shares = []
+    for layer in model.transformer.moe_layers:
+        index = model.transformer.blocks[layer].ffn.last_routing.expert_index  # (B, L, h, k)
+        counts = [torch.bincount(index[:, span].flatten(), minlength=experts).float() for span in spans]
+        shares.append(torch.stack([c / c.sum().clamp(min=1) for c in counts]).numpy())
+    if not shares:
+        raise ValueError("This trajectory model has no MoE layer (router dense): nothing to analyse.")
+    return np.stack(shares)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _smooth(values: np.ndarray, window: int) -> np.ndarray:
+    if window <= 1 or len(values) < window:
+        return values
+    return np.convolve(values, np.ones(window) / window, mode="valid")
+
+
+def plot_routing(runs: dict[str, Path], out: Path, window: int = 5) -> Path:
+    """Fig. 4: route-load and processed-load scores over training, one line per labelled telemetry log."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    for label, path in runs.items():
+        log = read_telemetry(path)
+        for ax, key in zip(axes, ("route_load", "processed_load"), strict=True):
+            if key not in log:
+                raise ValueError(f"{path} has no `{key}` column: was the model trained with an MoE?")
+            values = _smooth(log[key], window)
+            ax.plot(log["step"][len(log["step"]) - len(values) :], values, label=label)
+    for ax, title in zip(axes, ("Route load score", "Processed load score"), strict=True):
+        ax.set_title(title)
+        ax.set_xlabel("training step")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("normalised entropy of expert load")
+    axes[1].legend(loc="lower right")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def plot_expert_share(shares: np.ndarray, out: Path) -> Path:
+    """Heatmap per MoE layer: rows are modalities, columns experts, values the modality's share."""
+    plt = _pyplot()
+    layers = shares.shape[0]
+    fig, axes = plt.subplots(1, layers, figsize=(2.2 * layers + 1, 2.6), squeeze=False)
+    for i, ax in enumerate(axes[0]):
+        image = ax.imshow(shares[i], vmin=0, vmax=1, cmap="viridis")
+        ax.set_title(f"MoE layer {i}")
+        ax.set_xticks(range(shares.shape[2]), [f"e{e}" for e in range(shares.shape[2])])
+        ax.set_yticks(range(len(MODALITIES)), MODALITIES if i == 0 else [""] * len(MODALITIES))
+    fig.colorbar(image, ax=axes[0].tolist(), shrink=0.8, label="share of the modality's assignments")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return out

@@ -1,0 +1,44 @@
+"""Resumable few-demo benchmark grid: cells (suite, variant, seed), one JSON each.
+
+    python scripts/benchmark_fewdemo.py --profile cpu --suite metaworld \
+        --variants bc baseline switch_moe mate act diffusion --seeds 0 1 2
+    python scripts/report_benchmark.py   # -> benchmarks/RESULTS.md
+
+Variants: bc (no tracks), baseline (dense trajectory model), switch_moe, cosine_moe, cosine_moe_tn,
+mm_moe, mate (the presets of configs/policy/), and LeRobot's act and diffusion trained on the same demos.
+Profiles: toy (seconds, for tests), cpu (a cell well under an hour on 2 cores), paper (ATM's sizes).
+A rerun skips finished cells and reuses finished stages, so the grid fills up over several runs.
+"""
+
+import argparse
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from lerobot_mate.benchmark import PROFILES, VARIANTS, Grid  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--profile", choices=sorted(PROFILES), default="cpu")
+    parser.add_argument("--suite", nargs="+", default=["metaworld"])
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["bc", "baseline", "switch_moe", "mate"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--tracker", default="lk", help="track-label backend for the action-free videos (lk or sim)")
+    parser.add_argument("--work", type=Path, default=REPO / "outputs" / "benchmark", help="data and training runs")
+    parser.add_argument("--cells", type=Path, default=REPO / "benchmarks" / "cells", help="one JSON per finished cell")
+    args = parser.parse_args()
+    grid = Grid(work=args.work, cells=args.cells, tracker=args.tracker)
+    # Seed-major order: every variant gets its first seed before any gets a third.
+    for seed in args.seeds:
+        for suite in args.suite:
+            for variant in args.variants:
+                grid.run_cell(suite, PROFILES[args.profile], variant, seed)
+
+
+if __name__ == "__main__":
+    main()
