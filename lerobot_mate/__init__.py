@@ -12,3 +12,5 @@ from lerobot_mate.policies.mate.configuration_mate import MATEConfig  # noqa: F4
 from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors  # noqa: F401
 # registrations: envs and robots
 from lerobot_mate import envs  # noqa: F401  (mwsuite EnvConfig and gym_mwsuite/<task> ids)
+from lerobot_mate.envs import pingpong  # noqa: F401  (pingpong EnvConfig and lerobot_mate/PingPong-v0)
+from lerobot_mate import robots  # noqa: F401  (z1_gantry RobotConfig)

@@ -177,7 +177,7 @@ class Grid:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(cell, indent=2) + "\n")
         self.log(f"[grid] {path.name}: success {cell['success']:.1f}%")
-        return cell
+        return json.loads(path.read_text())
 
     def datasets(self, suite: Suite, profile: Profile, tasks) -> tuple[Path, Path]:
         """Demos and track-labelled videos of the suite at this profile; recorded once."""
@@ -201,7 +201,8 @@ class Grid:
     def train_track_model(self, suite: Suite, profile: Profile, preset: str, videos: Path) -> tuple[Path, float]:
         out = self.track_model_dir(suite, profile, preset)
         flags = [f"--config_path={PRESETS / f'{preset}.json'}", *profile.track_flags,
-                 f"--policy.telemetry_path={out / 'telemetry.jsonl'}"]  # fmt: skip
+                 f"--policy.telemetry_path={out / 'telemetry.jsonl'}",
+                 f"--policy.telemetry_every={max(1, profile.track_steps // 200)}"]  # fmt: skip
         return self.train("mate_track", videos, out / "train", profile.track_steps, profile, 0, flags)
 
     def train(self, policy_type: str, dataset: Path, output_dir: Path, steps: int, profile: Profile, seed: int, flags) -> tuple[Path, float]:

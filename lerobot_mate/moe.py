@@ -179,6 +179,12 @@ def feed_forward(dim: int, hidden: int, dropout: float) -> nn.Sequential:
     return nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(hidden, dim), nn.Dropout(dropout))
 
 
+def _softmax_rows(x: torch.Tensor) -> torch.Tensor:
+    """Softmax over the short last axis of x (S, n): the same as ``x.softmax(-1)``, several times faster on CPU
+    as a softmax over dim 0 of the transposed view (PyTorch's kernel vectorises across the other axis then)."""
+    return x.t().softmax(dim=0).t()
+
+
 def _linear_init(*shape: int, fan_in: int) -> nn.Parameter:
     """A parameter initialised as ``nn.Linear`` does: U(-1/sqrt(fan_in), 1/sqrt(fan_in))."""
     bound = fan_in**-0.5
@@ -194,51 +200,67 @@ def _chunks(counts: list[int], rows: int):
         start += n
 
 
-class _GroupedExpertFFN(torch.autograd.Function):
-    """``FFN_e(x_a)`` for rows ``x_a`` already grouped by expert (``counts[e]`` rows each), fused (§4.1).
+class _ExpertFFNDispatch(torch.autograd.Function):
+    """``y_j = sum_a G_a FFN_e(s_j)`` over the assignments a = (j, e), already grouped by expert (§4.1), fused.
 
-    Each expert runs only on its own rows, in chunks of ``chunk_rows`` whose hidden activations stay in
-    cache through the first layer, the GELU, the dropout and the second layer. Nothing of width ``hidden``
-    is kept for backward, which recomputes the first layer chunk by chunk (as activation checkpointing
-    would): chained autograd ops would instead write the (assignments x hidden) activations to memory and
-    read them back several times, which is what makes narrow sub-token experts slow on a CPU. Only the
-    dropout mask is kept, as booleans.
+    ``token[a]`` is the sub-token of assignment a, ``gate[a]`` its weight G, and the first ``counts[0]``
+    assignments go to expert 0, the next ``counts[1]`` to expert 1, and so on. Each expert runs only on its
+    own rows, in chunks of ``chunk_rows``: a chunk is gathered, sent through both layers, weighted and
+    scatter-added back in preallocated buffers that stay in cache. Backward recomputes the first layer chunk
+    by chunk (as activation checkpointing would) and keeps only the experts' outputs and the dropout mask.
+    Chained autograd ops would instead allocate and stream (assignments x hidden) tensors through memory
+    several times, which is what makes narrow sub-token experts slow on a CPU.
     """
 
     @staticmethod
-    def forward(ctx, x, w1, b1, w2, b2, counts: list[int], dropout: float, chunk_rows: int):
-        # x (A, d/h); w1 (E, H, d/h), b1 (E, H), w2 (E, d/h, H), b2 (E, d/h)
-        keep = torch.empty(x.shape[0], w1.shape[1], dtype=torch.bool, device=x.device) if dropout > 0 else None
-        out = torch.empty_like(x)  # (A, d/h)
+    def forward(ctx, s, token, gate, w1, b1, w2, b2, counts: list[int], dropout: float, chunk_rows: int):
+        # s (S, d/h); token, gate (A,); w1 (E, H, d/h), b1 (E, H), w2 (E, d/h, H), b2 (E, d/h)
+        rows, H = min(chunk_rows, max(counts)), w1.shape[1]
+        x, hidden, weighted = s.new_empty(rows, s.shape[1]), s.new_empty(rows, H), s.new_empty(rows, s.shape[1])
+        keep = torch.empty(token.shape[0], H, dtype=torch.bool, device=s.device) if dropout > 0 else None
+        expert_out = s.new_empty(token.shape[0], s.shape[1])  # (A, d/h) FFN_e(s_j), kept for dL/dG
+        y = torch.zeros_like(s)
         for e, a, b in _chunks(counts, chunk_rows):
-            act = F.gelu(torch.addmm(b1[e], x[a:b], w1[e].t()))  # (n, H)
+            n = b - a
+            torch.index_select(s, 0, token[a:b], out=x[:n])
+            act = F.gelu(torch.addmm(b1[e], x[:n], w1[e].t(), out=hidden[:n]))  # (n, H)
             if keep is not None:
                 keep[a:b] = torch.rand_like(act) >= dropout
                 act.mul_(keep[a:b]).div_(1 - dropout)
-            torch.addmm(b2[e], act, w2[e].t(), out=out[a:b])
-        ctx.save_for_backward(x, w1, b1, w2, keep)
+            torch.addmm(b2[e], act, w2[e].t(), out=expert_out[a:b])
+            y.index_add_(0, token[a:b], torch.mul(expert_out[a:b], gate[a:b, None], out=weighted[:n]))
+        ctx.save_for_backward(s, token, gate, w1, b1, w2, expert_out, keep)
         ctx.counts, ctx.dropout, ctx.chunk_rows = counts, dropout, chunk_rows
-        return out
+        return y
 
     @staticmethod
-    def backward(ctx, grad_out):
-        x, w1, b1, w2, keep = ctx.saved_tensors
-        grad_x, grad_w1, grad_w2 = torch.empty_like(x), torch.zeros_like(w1), torch.zeros_like(w2)
-        grad_b1, grad_b2 = torch.zeros_like(b1), w2.new_zeros(w2.shape[:2])
+    def backward(ctx, grad_y):
+        s, token, gate, w1, b1, w2, expert_out, keep = ctx.saved_tensors
+        rows, H = min(ctx.chunk_rows, max(ctx.counts)), w1.shape[1]
+        x, grad_out = s.new_empty(rows, s.shape[1]), s.new_empty(rows, s.shape[1])
+        hidden, act, grad_act = s.new_empty(rows, H), s.new_empty(rows, H), s.new_empty(rows, H)
+        grad_s, grad_gate = torch.zeros_like(s), torch.empty_like(gate)
+        grad_w1, grad_b1, grad_w2 = torch.zeros_like(w1), torch.zeros_like(b1), torch.zeros_like(w2)
+        grad_b2 = w2.new_zeros(w2.shape[:2])
         for e, a, b in _chunks(ctx.counts, ctx.chunk_rows):
-            hidden = torch.addmm(b1[e], x[a:b], w1[e].t())  # (n, H), recomputed
-            act = F.gelu(hidden)
-            grad_act = grad_out[a:b] @ w2[e]  # (n, H)
+            n, rows = b - a, token[a:b]
+            g = torch.index_select(grad_y, 0, rows, out=grad_out[:n])  # (n, d/h) dL/d(G FFN_e)
+            grad_gate[a:b] = torch.linalg.vecdot(g, expert_out[a:b])
+            g.mul_(gate[a:b, None])  # dL/dFFN_e
+            torch.index_select(s, 0, rows, out=x[:n])
+            torch.addmm(b1[e], x[:n], w1[e].t(), out=hidden[:n])  # (n, H), recomputed
+            torch.ops.aten.gelu.out(hidden[:n], out=act[:n])
+            torch.mm(g, w2[e], out=grad_act[:n])
             if keep is not None:
-                act.mul_(keep[a:b]).div_(1 - ctx.dropout)
-                grad_act.mul_(keep[a:b]).div_(1 - ctx.dropout)
-            grad_w2[e].addmm_(grad_out[a:b].t(), act)
-            grad_b2[e] += grad_out[a:b].sum(0)
-            grad_hidden = torch.ops.aten.gelu_backward(grad_act, hidden)
-            grad_w1[e].addmm_(grad_hidden.t(), x[a:b])
+                act[:n].mul_(keep[a:b]).div_(1 - ctx.dropout)
+                grad_act[:n].mul_(keep[a:b]).div_(1 - ctx.dropout)
+            grad_w2[e].addmm_(g.t(), act[:n])
+            grad_b2[e] += g.sum(0)
+            grad_hidden = torch.ops.aten.gelu_backward.grad_input(grad_act[:n], hidden[:n], grad_input=act[:n])
+            grad_w1[e].addmm_(grad_hidden.t(), x[:n])
             grad_b1[e] += grad_hidden.sum(0)
-            torch.mm(grad_hidden, w1[e], out=grad_x[a:b])
-        return grad_x, grad_w1, grad_b1, grad_w2, grad_b2, None, None, None
+            grad_s.index_add_(0, rows, torch.mm(grad_hidden, w1[e], out=x[:n]))
+        return grad_s, None, grad_gate, grad_w1, grad_b1, grad_w2, grad_b2, None, None, None
 
 
 class MoEFFN(nn.Module):
@@ -309,7 +331,7 @@ class MoEFFN(nn.Module):
         s = u.reshape(B * L * h, self.sub_dim)  # (S, d/h): sub-token j of token i is row i*h + j
         logits = self.route_logits(s)  # (S, E)
         top_logits, expert_index = logits.topk(k, dim=-1)  # (S, k), k distinct experts per sub-token
-        weights = top_logits.softmax(dim=-1)  # (S, k) Eq. (topk_softmax)
+        weights = _softmax_rows(top_logits)  # (S, k) Eq. (topk_softmax)
         y, kept, route_counts, processed_counts, capacity = self._dispatch(s, expert_index, weights)
         out = y.reshape(B, L, dim)  # merge the h sub-tokens
         if h > 1:
@@ -347,10 +369,8 @@ class MoEFFN(nn.Module):
         gate = weights.t().reshape(-1).index_select(0, admitted)  # (A,) its weight G_jk
         chunk_rows = max(1, CHUNK_ELEMENTS // self.expert_w1.shape[1])
         dropout = self.config.dropout if self.training else 0.0
-        expert_out = _GroupedExpertFFN.apply(s.index_select(0, token), self.expert_w1, self.expert_b1,
-                                             self.expert_w2, self.expert_b2, processed_counts, dropout,
-                                             chunk_rows)  # (A, d/h) FFN_e(s_j)
-        y = torch.zeros_like(s).index_add(0, token, expert_out * gate.unsqueeze(-1))  # (S, d/h)
+        y = _ExpertFFNDispatch.apply(s, token, gate, self.expert_w1, self.expert_b1, self.expert_w2,
+                                     self.expert_b2, processed_counts, dropout, chunk_rows)  # (S, d/h)
         kept = torch.zeros(S * k, dtype=torch.bool, device=s.device)
         kept[admitted] = True
         return y, kept.view(k, S).t(), route_counts, processed_counts, capacity
@@ -368,7 +388,7 @@ class MoEFFN(nn.Module):
         aux = logits.new_zeros(())
         if cfg.aux_loss_coef > 0:
             f = torch.tensor(route_counts, dtype=logits.dtype, device=logits.device) / max(sum(route_counts), 1)
-            P = logits.softmax(dim=-1).mean(dim=0)  # (E,)
+            P = _softmax_rows(logits).mean(dim=0)  # (E,)
             aux = aux + cfg.aux_loss_coef * cfg.num_experts * (f * P).sum()
         if cfg.z_loss_coef > 0:
             aux = aux + cfg.z_loss_coef * torch.logsumexp(logits, dim=-1).square().mean()

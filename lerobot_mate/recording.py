@@ -65,7 +65,9 @@ def ground_truth_camera(video_key: str) -> str:
     return video_key.removeprefix(f"{OBS_IMAGES}.")
 
 
-def load_ground_truth(dataset_root: str | Path, episode_index: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def load_ground_truth(
+    dataset_root: str | Path, episode_index: int
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """``{camera: (xy (N, M, 2) float32, visible (N, M) bool)}`` of one recorded episode."""
     path = ground_truth_path(dataset_root, episode_index)
     if not path.is_file():
@@ -109,7 +111,9 @@ def rollout(
     episode = Episode()
     while True:
         action = np.asarray(policy(observation), dtype=np.float32)
-        action = np.clip(action + noise_rng.normal(0.0, action_noise, action.shape), low, high).astype(np.float32)
+        action = np.clip(action + noise_rng.normal(0.0, action_noise, action.shape), low, high).astype(
+            np.float32
+        )
         frame = {f"{OBS_IMAGES}.{cam}": image for cam, image in observation["pixels"].items()}
         frame[OBS_STATE] = np.asarray(observation["agent_pos"], dtype=np.float32)
         if with_actions:
@@ -131,10 +135,18 @@ def dataset_features(env: gym.Env, with_actions: bool) -> dict[str, dict]:
     """LeRobot feature specs for the env's observation (and action) spaces."""
     pixels = env.observation_space["pixels"]
     features = {
-        f"{OBS_IMAGES}.{cam}": {"dtype": "video", "shape": space.shape, "names": ["height", "width", "channels"]}
+        f"{OBS_IMAGES}.{cam}": {
+            "dtype": "video",
+            "shape": space.shape,
+            "names": ["height", "width", "channels"],
+        }
         for cam, space in pixels.items()
     }
-    features[OBS_STATE] = {"dtype": "float32", "shape": env.observation_space["agent_pos"].shape, "names": None}
+    features[OBS_STATE] = {
+        "dtype": "float32",
+        "shape": env.observation_space["agent_pos"].shape,
+        "names": None,
+    }
     if with_actions:
         features[ACTION] = {"dtype": "float32", "shape": env.action_space.shape, "names": None}
     return features
@@ -147,7 +159,9 @@ def prepare_output_dir(path: Path, overwrite: bool) -> None:
     if not overwrite:
         raise FileExistsError(f"{path} already exists; pass overwrite=True (--overwrite) to replace it.")
     if not (path / "meta" / "info.json").is_file() and any(path.iterdir()):
-        raise FileExistsError(f"{path} exists and is not a LeRobotDataset; refusing to delete it even with overwrite.")
+        raise FileExistsError(
+            f"{path} exists and is not a LeRobotDataset; refusing to delete it even with overwrite."
+        )
     shutil.rmtree(path)
 
 
@@ -238,11 +252,16 @@ def record_expert_datasets(
                     while kept < wanted[split]:
                         if attempt >= max_attempts_per_episode * wanted[split]:
                             raise RuntimeError(
-                                f"The expert of task {task!r} succeeded in only {kept} of {attempt} {split} rollouts "
-                                f"(action_noise={action_noise}); lower the noise or drop the task."
+                                f"The expert of task {task!r} succeeded in only {kept} of {attempt} {split} "
+                                f"rollouts (action_noise={action_noise}); lower the noise or drop the task."
                             )
                         episode = rollout(
-                            env, policy, episode_seed(seed, task, split, attempt), action_noise, task_string, with_actions
+                            env,
+                            policy,
+                            episode_seed(seed, task, split, attempt),
+                            action_noise,
+                            task_string,
+                            with_actions,
                         )
                         attempt += 1
                         if episode.success:

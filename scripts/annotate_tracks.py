@@ -1,7 +1,7 @@
 """Label a LeRobotDataset's videos with point tracks for trajectory pre-training (a new dataset).
 
-    python scripts/annotate_tracks.py --repo_id=local/mw5_videos --root=data/mw5_videos \
-        --output_root=data/mw5_videos_tracks
+    python scripts/annotate_tracks.py --repo_id=local/suite_videos --root=data/suite_videos \
+        --output_root=data/suite_videos_tracks
     # sim ground truth instead of LK (datasets from scripts/make_metaworld_dataset.py only):
     python scripts/annotate_tracks.py ... --backend=sim
 
@@ -16,25 +16,48 @@ from lerobot_mate.tracks.backends import BACKENDS
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--repo_id", required=True, help="the input's repo id (a label for local datasets)")
     parser.add_argument("--root", required=True, help="the input dataset's folder")
     parser.add_argument("--output_root", required=True, help="folder of the labelled copy")
-    parser.add_argument("--output_repo_id", default=None, help="repo id of the copy; default <repo_id>_tracks")
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --output_root")
+    parser.add_argument(
+        "--output_repo_id", default=None, help="repo id of the copy; default <repo_id>_tracks"
+    )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing dataset at --output_root"
+    )
     labels = parser.add_argument_group("labels (lerobot_mate.tracks.TrackLabelConfig)")
     labels.add_argument("--backend", choices=BACKENDS, default=TrackLabelConfig.backend, help="tracker")
-    labels.add_argument("--horizon", type=int, default=TrackLabelConfig.horizon, help="T, frames per track window")
-    labels.add_argument("--n_points", type=int, default=TrackLabelConfig.n_points, help="P, tracks stored per frame")
-    labels.add_argument("--grid_size", type=int, default=TrackLabelConfig.grid_size, help="2*g*g grid points in the pool")
-    labels.add_argument("--n_random_queries", type=int, default=TrackLabelConfig.n_random_queries, help="random queries per window")
-    labels.add_argument("--min_motion", type=float, default=TrackLabelConfig.min_motion, help="motion filter, image fraction")
+    labels.add_argument(
+        "--horizon", type=int, default=TrackLabelConfig.horizon, help="T, frames per track window"
+    )
+    labels.add_argument(
+        "--n_points", type=int, default=TrackLabelConfig.n_points, help="P, tracks stored per frame"
+    )
+    labels.add_argument(
+        "--grid_size", type=int, default=TrackLabelConfig.grid_size, help="2*g*g grid points in the pool"
+    )
+    labels.add_argument(
+        "--n_random_queries",
+        type=int,
+        default=TrackLabelConfig.n_random_queries,
+        help="random queries per window",
+    )
+    labels.add_argument(
+        "--min_motion", type=float, default=TrackLabelConfig.min_motion, help="motion filter, image fraction"
+    )
     labels.add_argument("--seed", type=int, default=TrackLabelConfig.seed, help="same seed, same labels")
     labels.add_argument("--win_size", type=int, default=LKConfig.win_size, help="LK window side, pixels")
     labels.add_argument("--max_level", type=int, default=LKConfig.max_level, help="LK pyramid levels")
-    labels.add_argument("--fb_threshold", type=float, default=LKConfig.fb_threshold, help="LK forward-backward limit, px")
+    labels.add_argument(
+        "--fb_threshold", type=float, default=LKConfig.fb_threshold, help="LK forward-backward limit, px"
+    )
     labels.add_argument("--cotracker_weights", default=None, help="CoTracker checkpoint (backend cotracker)")
-    labels.add_argument("--cotracker_device", default=TrackLabelConfig.cotracker_device, help="torch device for CoTracker")
+    labels.add_argument(
+        "--cotracker_device", default=TrackLabelConfig.cotracker_device, help="torch device for CoTracker"
+    )
     labels.add_argument("--video_backend", default=None, help="LeRobot video decoder; default LeRobot's")
     args = parser.parse_args()
 
@@ -52,9 +75,16 @@ def main() -> None:
         video_backend=args.video_backend,
     )
     dataset = annotate_dataset(
-        args.repo_id, args.root, args.output_root, args.output_repo_id, config=config, overwrite=args.overwrite
+        args.repo_id,
+        args.root,
+        args.output_root,
+        args.output_repo_id,
+        config=config,
+        overwrite=args.overwrite,
     )
-    print(f"wrote {dataset.root} ({dataset.meta.total_episodes} episodes, {dataset.meta.total_frames} frames)")
+    print(
+        f"wrote {dataset.root} ({dataset.meta.total_episodes} episodes, {dataset.meta.total_frames} frames)"
+    )
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Record the MetaWorld few-demo suite: expert demos and action-free videos as two LeRobotDatasets.
 
-    MUJOCO_GL=egl python scripts/make_metaworld_dataset.py --root=data --name=mw5
-    # -> data/mw5_demos (10 demos per task, with actions), data/mw5_videos (50 videos per task)
+    python scripts/make_metaworld_dataset.py --root=data --name=suite
+    # -> data/suite_demos (10 demos per task, with actions), data/suite_videos (50 videos per task)
 
 See ``lerobot_mate.recording`` for the layout (including the ground-truth track sidecar).
 """
@@ -17,20 +17,29 @@ from lerobot_mate.recording import record_expert_datasets  # noqa: E402
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--root", required=True, help="folder that receives <name>_demos and <name>_videos")
-    parser.add_argument("--name", default="mwsuite", help="dataset name prefix")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--root", default="data", help="folder that receives <name>_demos and <name>_videos")
+    parser.add_argument("--name", default="suite", help="dataset name prefix")
     parser.add_argument("--tasks", nargs="+", default=list(FEW_DEMO_TASKS), help="MT50 task names (*-v3)")
     parser.add_argument("--n_demos", type=int, default=10, help="action-labelled demos per task")
     parser.add_argument("--n_videos", type=int, default=50, help="action-free videos per task")
     parser.add_argument("--image_size", type=int, default=128, help="camera image side in pixels")
     parser.add_argument("--seed", type=int, default=0, help="same seed, same datasets")
     parser.add_argument("--action_noise", type=float, default=0.1, help="std of the noise on expert actions")
-    parser.add_argument("--n_ground_truth_points", type=int, default=256, help="simulator points tracked per episode (0: none, faster)")
+    parser.add_argument(
+        "--n_ground_truth_points",
+        type=int,
+        default=256,
+        help="simulator points tracked per episode (0: none, faster)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     args = parser.parse_args()
 
-    make_env = functools.partial(MWSuiteEnv, image_size=args.image_size, n_ground_truth_points=args.n_ground_truth_points)
+    make_env = functools.partial(
+        MWSuiteEnv, image_size=args.image_size, n_ground_truth_points=args.n_ground_truth_points
+    )
     datasets = record_expert_datasets(
         make_env=make_env,
         make_expert=make_mw_expert,
@@ -45,7 +54,8 @@ def main() -> None:
         robot_type="sawyer",
     )
     for split, dataset in datasets.items():
-        print(f"{split}: {dataset.root} ({dataset.meta.total_episodes} episodes, {dataset.meta.total_frames} frames)")
+        meta = dataset.meta
+        print(f"{split}: {dataset.root} ({meta.total_episodes} episodes, {meta.total_frames} frames)")
 
 
 if __name__ == "__main__":

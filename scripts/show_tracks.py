@@ -1,6 +1,6 @@
 """Render an episode's point tracks over its video as an .mp4 or .gif.
 
-    python scripts/show_tracks.py --repo_id=local/mw5_videos_tracks --root=data/mw5_videos_tracks \
+    python scripts/show_tracks.py --repo_id=local/suite_videos_tracks --root=data/suite_videos_tracks \
         --episode=0 --camera=corner --output=tracks.mp4
 
 Labelled tracks come from the dataset's ``observation.tracks.<camera>`` features; predicted ones can
@@ -12,17 +12,29 @@ import argparse
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_mate.tracks import decode_episode, draw_tracks, load_episode_tracks, save_animation, video_cameras
+from lerobot_mate.tracks import (
+    decode_episode,
+    draw_tracks,
+    load_episode_tracks,
+    save_animation,
+    video_cameras,
+)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--repo_id", required=True, help="the dataset's repo id (a label for local datasets)")
     parser.add_argument("--root", required=True, help="the dataset's folder")
     parser.add_argument("--episode", type=int, default=0, help="episode index")
-    parser.add_argument("--camera", default=None, help="camera name (suffix of observation.images.*); default: the first")
+    parser.add_argument(
+        "--camera", default=None, help="camera name (suffix of observation.images.*); default: the first"
+    )
     parser.add_argument("--output", required=True, help="output file, .mp4 or .gif")
-    parser.add_argument("--tracks_file", default=None, help=".npz with predicted 'tracks' and 'vis' to draw instead")
+    parser.add_argument(
+        "--tracks_file", default=None, help=".npz with predicted 'tracks' and 'vis' to draw instead"
+    )
     parser.add_argument("--scale", type=int, default=4, help="enlarge frames by this factor")
     parser.add_argument("--fps", type=float, default=20.0, help="playback frame rate")
     parser.add_argument("--video_backend", default=None, help="LeRobot video decoder; default LeRobot's")

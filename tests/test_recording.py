@@ -75,4 +75,6 @@ def test_rollouts_are_deterministic():
         np.testing.assert_array_equal(a[ACTION], b[ACTION])
         np.testing.assert_array_equal(a["observation.images.corner"], b["observation.images.corner"])
     # Another attempt number is another seed: the button starts elsewhere.
-    assert not np.array_equal(first.frames[0]["observation.images.corner"], other.frames[0]["observation.images.corner"])
+    assert not np.array_equal(
+        first.frames[0]["observation.images.corner"], other.frames[0]["observation.images.corner"]
+    )

@@ -30,7 +30,11 @@ def translating_video(n_frames: int, velocity=VELOCITY, size: int = SIZE, seed: 
     """A smooth random texture sliding by ``velocity`` px per frame, (N, size, size, 3) uint8."""
     rng = np.random.default_rng(seed)
     margin = size
-    canvas = cv2.resize(rng.uniform(0, 255, (3 * size // 4, 3 * size // 4)), (3 * size, 3 * size), interpolation=cv2.INTER_CUBIC)
+    canvas = cv2.resize(
+        rng.uniform(0, 255, (3 * size // 4, 3 * size // 4)),
+        (3 * size, 3 * size),
+        interpolation=cv2.INTER_CUBIC,
+    )
     canvas = np.clip(canvas, 0, 255).astype(np.uint8)
     frames = []
     for t in range(n_frames):
@@ -47,12 +51,22 @@ def make_dataset(root, n_episodes=2, n_frames=24, with_video=True) -> LeRobotDat
         ACTION: {"dtype": "float32", "shape": (2,), "names": None},
     }
     if with_video:
-        features["observation.images.front"] = {"dtype": "video", "shape": (SIZE, SIZE, 3), "names": ["height", "width", "channels"]}
-    dataset = LeRobotDataset.create("local/synthetic", fps=10, features=features, root=root, use_videos=with_video)
+        features["observation.images.front"] = {
+            "dtype": "video",
+            "shape": (SIZE, SIZE, 3),
+            "names": ["height", "width", "channels"],
+        }
+    dataset = LeRobotDataset.create(
+        "local/synthetic", fps=10, features=features, root=root, use_videos=with_video
+    )
     for episode in range(n_episodes):
         video = translating_video(n_frames, seed=episode)
         for t in range(n_frames):
-            frame = {OBS_STATE: np.array([episode, t], np.float32), ACTION: np.array([t, -t], np.float32), "task": "slide"}
+            frame = {
+                OBS_STATE: np.array([episode, t], np.float32),
+                ACTION: np.array([t, -t], np.float32),
+                "task": "slide",
+            }
             if with_video:
                 frame["observation.images.front"] = video[t]
             dataset.add_frame(frame)
@@ -84,7 +98,9 @@ def test_lk_follows_a_known_motion_within_a_tenth_of_a_pixel():
 def test_visibility_goes_false_when_a_point_leaves_the_frame():
     horizon = 10
     video = translating_video(horizon, velocity=np.array([3.0, 0.0]))
-    queries = [np.array([[0.8, 0.5], [0.3, 0.5]], np.float32)] + [np.zeros((0, 2), np.float32)] * (horizon - 1)
+    queries = [np.array([[0.8, 0.5], [0.3, 0.5]], np.float32)] + [np.zeros((0, 2), np.float32)] * (
+        horizon - 1
+    )
     tracks, visible = LKTracker().track_windows(video, queries, horizon)
     leaving, staying = visible[0]
     exit_step = int(np.ceil((1.0 - 0.8) * SIZE / 3.0))  # 13 px to the edge at 3 px per frame
@@ -106,13 +122,22 @@ def test_selection_keeps_the_grid_then_moving_points():
     grid = double_grid(1)  # 2 points
     static = np.repeat(np.array([[0.5, 0.5]]), 4, axis=0)
     candidates = np.stack(
-        [np.repeat(grid[0][None], 4, 0), np.repeat(grid[1][None], 4, 0), static, static + np.linspace(0, 0.2, 4)[:, None]]
+        [
+            np.repeat(grid[0][None], 4, 0),
+            np.repeat(grid[1][None], 4, 0),
+            static,
+            static + np.linspace(0, 0.2, 4)[:, None],
+        ]
     )
     visible = np.ones((4, 4), dtype=bool)
-    chosen = select_tracks(candidates, visible, grid, n_points=3, min_motion=0.01, rng=np.random.default_rng(0))
+    chosen = select_tracks(
+        candidates, visible, grid, n_points=3, min_motion=0.01, rng=np.random.default_rng(0)
+    )
     assert chosen.tolist() == [0, 1, 3]
     visible[3, 0] = False  # not visible at the query frame: never chosen first-hand
-    chosen = select_tracks(candidates, visible, grid, n_points=4, min_motion=0.01, rng=np.random.default_rng(0))
+    chosen = select_tracks(
+        candidates, visible, grid, n_points=4, min_motion=0.01, rng=np.random.default_rng(0)
+    )
     assert 3 not in chosen and sorted(set(chosen)) == [0, 1, 2]
 
 
@@ -183,9 +208,13 @@ def test_clear_errors(tmp_path):
     with pytest.raises(ValueError, match="outside the input"):
         annotate_dataset("local/x", tmp_path / "video", tmp_path / "video" / "labelled")
     with pytest.raises(FileNotFoundError, match="CoTracker checkpoint"):
-        annotate_dataset("local/x", tmp_path / "video", tmp_path / "out", config=TrackLabelConfig(backend="cotracker"))
+        annotate_dataset(
+            "local/x", tmp_path / "video", tmp_path / "out", config=TrackLabelConfig(backend="cotracker")
+        )
     with pytest.raises(FileNotFoundError, match="ground-truth"):
-        annotate_dataset("local/x", tmp_path / "video", tmp_path / "out", config=TrackLabelConfig(backend="sim"))
+        annotate_dataset(
+            "local/x", tmp_path / "video", tmp_path / "out", config=TrackLabelConfig(backend="sim")
+        )
     (tmp_path / "taken").mkdir()
     (tmp_path / "taken" / "file").write_text("x")
     with pytest.raises(FileExistsError, match="already exists"):

@@ -28,13 +28,11 @@ CAMERAS = {"corner": ("corner2", True), "gripper": ("gripperPOV", False)}
 # A small, quick, mixed suite (articulated objects, a button, pushing and pick-and-place); the
 # experts solve each of these in 1-2 s of sim time.
 FEW_DEMO_TASKS = ("button-press-v3", "door-open-v3", "drawer-open-v3", "push-v3", "pick-place-v3")
-AGENT_POS_NAMES = ("hand_x", "hand_y", "hand_z", "gripper_opening")
-ACTION_NAMES = ("delta_x", "delta_y", "delta_z", "gripper_effort")
 
 
 @cache
 def _lerobot_metaworld_tables() -> dict[str, dict[str, str]]:
-    """LeRobot's MetaWorld tables (task descriptions, expert class names); read without importing metaworld."""
+    """LeRobot's MetaWorld tables (task descriptions, expert class names), read without metaworld."""
     text = importlib.resources.files("lerobot.envs").joinpath("metaworld_config.json").read_text()
     return json.loads(text)
 
@@ -51,7 +49,9 @@ def task_description(task: str) -> str:
 
 def _check_task(task: str) -> None:
     if task not in _lerobot_metaworld_tables()["TASK_DESCRIPTIONS"]:
-        raise ValueError(f"Unknown MetaWorld task {task!r}: expected one of the MT50 '*-v3' names {mt50_tasks()}")
+        raise ValueError(
+            f"Unknown MetaWorld task {task!r}: expected one of the MT50 '*-v3' names {mt50_tasks()}"
+        )
 
 
 class MWSuiteEnv(gym.Env):
@@ -130,7 +130,9 @@ class MWSuiteEnv(gym.Env):
         if unknown or not cameras:
             raise ValueError(f"cameras must be a non-empty subset of {list(CAMERAS)}, got {list(cameras)}")
         if not 1 <= episode_length <= 500:
-            raise ValueError(f"episode_length must be in [1, 500] (MetaWorld's max_path_length), got {episode_length}")
+            raise ValueError(
+                f"episode_length must be in [1, 500] (MetaWorld's max_path_length), got {episode_length}"
+            )
         if render_mode != "rgb_array":
             raise ValueError(f"render_mode must be 'rgb_array', got {render_mode!r}")
         self.task = task
@@ -208,7 +210,9 @@ class MWSuiteEnv(gym.Env):
 
     def _observation(self) -> dict[str, Any]:
         self._pixels = {cam: self._render(cam) for cam in self.camera_names}
-        agent_pos = np.clip(self.metaworld_obs[:4].astype(np.float32), self._agent_pos_low, self._agent_pos_high)
+        agent_pos = np.clip(
+            self.metaworld_obs[:4].astype(np.float32), self._agent_pos_low, self._agent_pos_high
+        )
         return {"pixels": {cam: img.copy() for cam, img in self._pixels.items()}, "agent_pos": agent_pos}
 
     def _render(self, cam: str, mode: str = "rgb") -> np.ndarray:
@@ -285,13 +289,18 @@ class MWSuiteEnv(gym.Env):
         import mujoco
 
         n_total = self.n_ground_truth_points
-        quotas = [n_total // len(self.camera_names) + (i < n_total % len(self.camera_names)) for i in range(len(self.camera_names))]
+        quotas = [
+            n_total // len(self.camera_names) + (i < n_total % len(self.camera_names))
+            for i in range(len(self.camera_names))
+        ]
         geoms, world_points, leftover = [], [], 0
         for cam, quota in zip(self.camera_names, quotas, strict=True):
             segmentation = self._render(cam, "segmentation")
             depth_image = self._render(cam, "depth")
             object_id, object_type = segmentation[..., 0], segmentation[..., 1]
-            on_moving_geom = (object_type == int(mujoco.mjtObj.mjOBJ_GEOM)) & self._is_moving_geom[object_id.clip(0)]
+            on_moving_geom = (object_type == int(mujoco.mjtObj.mjOBJ_GEOM)) & self._is_moving_geom[
+                object_id.clip(0)
+            ]
             rows, cols = np.nonzero(on_moving_geom)
             # A camera that sees too few moving pixels hands its remaining quota to the next one.
             n_take = min(quota + leftover, len(rows))
@@ -308,7 +317,9 @@ class MWSuiteEnv(gym.Env):
             geoms.append(object_id[rows, cols])
         geoms, world = np.concatenate(geoms), np.concatenate(world_points)
         if len(geoms) == 0:
-            raise RuntimeError(f"No moving geom is visible in cameras {self.camera_names} of task {self.task!r}.")
+            raise RuntimeError(
+                f"No moving geom is visible in cameras {self.camera_names} of task {self.task!r}."
+            )
         if leftover:  # fewer moving pixels than points overall: repeat some points
             extra = self._gt_rng.choice(len(geoms), size=leftover, replace=True)
             geoms, world = np.concatenate([geoms, geoms[extra]]), np.concatenate([world, world[extra]])

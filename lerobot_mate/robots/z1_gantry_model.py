@@ -66,10 +66,35 @@ class Z1GantryLimits:
         """Positions clipped into the joint ranges."""
         return np.clip(positions, self.lower, self.upper)
 
-    def limit_speed(self, target: np.ndarray, current: np.ndarray, dt: float) -> np.ndarray:
-        """The point on the way from ``current`` to ``target`` reachable within ``dt`` at the speed limits."""
-        max_step = self.max_velocity * dt
-        return current + np.clip(target - current, -max_step, max_step)
+
+
+class SetpointRamp:
+    """Servo set-points that move linearly to each new target over one command period, never faster than the
+    speed limits: the trajectory generator between successive position commands, shared by the simulator and
+    the real robot's command stream.
+
+    Args:
+        limits: the robot's limits.
+        setpoint: initial set-points (the measured positions when a controller starts).
+    """
+
+    def __init__(self, limits: Z1GantryLimits, setpoint: np.ndarray):
+        self.limits = limits
+        self.setpoint = np.array(setpoint, dtype=np.float64)
+        self.target = self.setpoint.copy()
+        self._speed = np.zeros_like(self.setpoint)
+
+    def retarget(self, target: np.ndarray, period: float) -> None:
+        """Head for ``target`` (within the joint ranges), arriving after ``period`` seconds if the speed limits allow."""
+        self.target = np.array(target, dtype=np.float64)
+        self._speed = np.minimum(np.abs(self.target - self.setpoint) / period, self.limits.max_velocity)
+
+    def step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Advance by ``dt`` seconds; returns the new set-points and their velocity (for velocity feed-forward)."""
+        previous = self.setpoint
+        max_step = self._speed * dt
+        self.setpoint = previous + np.clip(self.target - previous, -max_step, max_step)
+        return self.setpoint, (self.setpoint - previous) / dt
 
 
 def _numeric(model: mujoco.MjModel, name: str) -> np.ndarray:

@@ -46,12 +46,12 @@ def track_vis_key(camera: str) -> str:
 
 
 def video_cameras(meta: LeRobotDatasetMetadata) -> dict[str, str]:
-    """``{camera: video key}`` (camera names as the trajectory model spells them); raises if there are no videos."""
+    """``{camera: video key}``, cameras named as the trajectory model spells them; raises without videos."""
     if not meta.video_keys:
         kinds = {key: feature["dtype"] for key, feature in meta.features.items()}
         raise ValueError(
-            f"The dataset at {meta.root} has no video features (dtype 'video'), so there is nothing to track. "
-            f"Its features are {kinds}."
+            f"The dataset at {meta.root} has no video features (dtype 'video'), so there is nothing to "
+            f"track. Its features are {kinds}."
         )
     return {camera_name(key): key for key in meta.video_keys}
 
@@ -68,20 +68,29 @@ def decode_episode(dataset: LeRobotDataset, episode_index: int, video_key: str) 
     chunks = []
     for first in range(0, len(timestamps), DECODE_CHUNK):
         frames = decode_video_frames(
-            path, timestamps[first : first + DECODE_CHUNK].tolist(), dataset.tolerance_s, dataset.video_backend
+            path,
+            timestamps[first : first + DECODE_CHUNK].tolist(),
+            dataset.tolerance_s,
+            dataset.video_backend,
         )  # (n, 3, H, W) float32 in [0, 1]
         chunks.append((frames * 255).round().to(torch.uint8).permute(0, 2, 3, 1).numpy())
     return np.concatenate(chunks)
 
 
-def load_episode_tracks(dataset: LeRobotDataset, episode_index: int, camera: str) -> tuple[np.ndarray, np.ndarray]:
+def load_episode_tracks(
+    dataset: LeRobotDataset, episode_index: int, camera: str
+) -> tuple[np.ndarray, np.ndarray]:
     """The stored labels of one episode and camera: tracks (N, T, P, 2) and visibility (N, T, P)."""
     keys = [tracks_key(camera), track_vis_key(camera)]
     missing = [key for key in keys if key not in dataset.meta.features]
     if missing:
-        raise KeyError(f"The dataset at {dataset.root} has no {missing}; label it with scripts/annotate_tracks.py first.")
+        raise KeyError(
+            f"The dataset at {dataset.root} has no {missing}; label it with scripts/annotate_tracks.py first."
+        )
     episode = dataset.meta.episodes[episode_index]
-    rows = dataset.hf_dataset.with_format("numpy", columns=keys)[episode["dataset_from_index"] : episode["dataset_to_index"]]
+    rows = dataset.hf_dataset.with_format("numpy", columns=keys)[
+        episode["dataset_from_index"] : episode["dataset_to_index"]
+    ]
     return rows[keys[0]].astype(np.float32), rows[keys[1]].astype(np.float32)
 
 
@@ -94,7 +103,9 @@ def label_episode(
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Tracks (N, T, P, 2) float32 and visibility (N, T, P) float32 of one episode and video key."""
-    candidate_tracks, candidate_visible = backend.candidates(frames, video_key, episode_index, config.horizon, rng)
+    candidate_tracks, candidate_visible = backend.candidates(
+        frames, video_key, episode_index, config.horizon, rng
+    )
     grid = double_grid(config.grid_size)
     tracks, visible = [], []
     for window_tracks, window_visible in zip(candidate_tracks, candidate_visible, strict=True):
@@ -136,7 +147,9 @@ def annotate_dataset(
     if not (root / "meta" / "info.json").is_file():
         raise FileNotFoundError(f"No LeRobotDataset at {root}: {root / 'meta' / 'info.json'} is missing.")
     if output_root == root or root in output_root.parents or output_root in root.parents:
-        raise ValueError(f"output_root {output_root} must lie outside the input dataset {root} (never modified).")
+        raise ValueError(
+            f"output_root {output_root} must lie outside the input dataset {root} (never modified)."
+        )
     dataset = LeRobotDataset(repo_id, root=root, video_backend=config.video_backend)
     cameras = video_cameras(dataset.meta)
     backend = make_backend(config, root)
@@ -160,8 +173,16 @@ def annotate_dataset(
     horizon, n_points = config.horizon, config.n_points
     new_features = {}
     for camera in cameras:
-        new_features[tracks_key(camera)] = {"dtype": "float32", "shape": (horizon, n_points, 2), "names": ["time", "point", "xy"]}
-        new_features[track_vis_key(camera)] = {"dtype": "float32", "shape": (horizon, n_points), "names": ["time", "point"]}
+        new_features[tracks_key(camera)] = {
+            "dtype": "float32",
+            "shape": (horizon, n_points, 2),
+            "names": ["time", "point", "xy"],
+        }
+        new_features[track_vis_key(camera)] = {
+            "dtype": "float32",
+            "shape": (horizon, n_points),
+            "names": ["time", "point"],
+        }
 
     def lookup(key: str):
         return lambda row, episode_index, frame_index: labels[key][int(episode_index)][int(frame_index)]

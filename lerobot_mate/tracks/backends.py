@@ -17,8 +17,8 @@ from typing import Protocol
 import numpy as np
 
 from lerobot_mate.recording import ground_truth_camera, load_ground_truth
-from lerobot_mate.tracks.lk import LKConfig, LKTracker
 from lerobot_mate.tracks.config import TrackLabelConfig
+from lerobot_mate.tracks.lk import LKConfig, LKTracker
 from lerobot_mate.tracks.queries import double_grid, sample_queries
 
 BACKENDS = ("lk", "sim", "cotracker")
@@ -33,7 +33,12 @@ class TrackerBackend(Protocol):
     needs_frames: bool  # whether candidates() reads the decoded video
 
     def candidates(
-        self, frames: np.ndarray | None, video_key: str, episode_index: int, horizon: int, rng: np.random.Generator
+        self,
+        frames: np.ndarray | None,
+        video_key: str,
+        episode_index: int,
+        horizon: int,
+        rng: np.random.Generator,
     ) -> tuple[list[np.ndarray], list[np.ndarray]]: ...
 
 
@@ -53,7 +58,7 @@ class LKBackend:
 
 
 class SimBackend:
-    """Windows of the recorded ground truth; every recorded point visible at the window start is a candidate."""
+    """Windows of the recorded ground truth; each point visible at the window start is a candidate."""
 
     needs_frames = False
 
@@ -82,8 +87,8 @@ class CoTrackerBackend:
     def __init__(self, weights: str | Path | None, device: str, grid_size: int, n_random_queries: int):
         if weights is None or not Path(weights).is_file():
             raise FileNotFoundError(
-                f"The cotracker backend needs a CoTracker checkpoint file (--cotracker_weights), got {weights!r}; "
-                "nothing is downloaded at run time. Use --backend=lk to label on a CPU without weights."
+                f"The cotracker backend needs a CoTracker checkpoint file (--cotracker_weights), got "
+                f"{weights!r}; nothing is downloaded at run time. Use --backend=lk to label on a CPU."
             )
         try:
             from cotracker.predictor import CoTrackerPredictor
@@ -115,7 +120,9 @@ class CoTrackerBackend:
                 video[None, start:end], queries=torch.from_numpy(query)[None].to(self.device)
             )  # (1, L, C, 2), (1, L, C)
             steps = windows[start] - start
-            tracks.append(np.clip((clip_tracks[0, steps].cpu().numpy().transpose(1, 0, 2) + 0.5) / size, 0.0, 1.0))
+            tracks.append(
+                np.clip((clip_tracks[0, steps].cpu().numpy().transpose(1, 0, 2) + 0.5) / size, 0.0, 1.0)
+            )
             visible.append(clip_visible[0, steps].cpu().numpy().T.astype(bool))
         return tracks, visible
 
@@ -127,5 +134,7 @@ def make_backend(config: TrackLabelConfig, dataset_root: str | Path) -> TrackerB
     if config.backend == "sim":
         return SimBackend(dataset_root)
     if config.backend == "cotracker":
-        return CoTrackerBackend(config.cotracker_weights, config.cotracker_device, config.grid_size, config.n_random_queries)
+        return CoTrackerBackend(
+            config.cotracker_weights, config.cotracker_device, config.grid_size, config.n_random_queries
+        )
     raise ValueError(f"Unknown tracker backend {config.backend!r}: expected one of {BACKENDS}.")

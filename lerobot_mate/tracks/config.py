@@ -34,7 +34,7 @@ class TrackLabelConfig:
     horizon: int = 16
     n_points: int = 64
     grid_size: int = 4
-    n_random_queries: int = 256
+    n_random_queries: int = 128
     min_motion: float = 0.01
     seed: int = 0
     lk: LKConfig = field(default_factory=LKConfig)
@@ -44,8 +44,11 @@ class TrackLabelConfig:
 
     def __post_init__(self):
         if self.horizon < 1 or self.n_points < 1:
-            raise ValueError(f"horizon and n_points must be positive, got {self.horizon} and {self.n_points}.")
+            raise ValueError(
+                f"horizon and n_points must be positive, got {self.horizon} and {self.n_points}."
+            )
         if 2 * self.grid_size**2 > self.n_points:
             raise ValueError(
-                f"The double grid has 2 * grid_size**2 = {2 * self.grid_size**2} points, more than n_points={self.n_points}."
+                f"The double grid has 2 * grid_size**2 = {2 * self.grid_size**2} points, more than "
+                f"n_points={self.n_points}."
             )

@@ -15,7 +15,9 @@ def track_colors(n_points: int) -> np.ndarray:
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0]
 
 
-def _draw_window(image: np.ndarray, tracks: np.ndarray, visible: np.ndarray, colors: np.ndarray, thickness: int) -> None:
+def _draw_window(
+    image: np.ndarray, tracks: np.ndarray, visible: np.ndarray, colors: np.ndarray, thickness: int
+) -> None:
     """Draw one window, (T, P, 2) normalised tracks, onto an upscaled image in place."""
     height, width = image.shape[:2]
     pixels = np.round(tracks * [width, height] - 0.5).astype(int)  # (T, P, 2); pixel centres at i + 0.5
@@ -26,7 +28,14 @@ def _draw_window(image: np.ndarray, tracks: np.ndarray, visible: np.ndarray, col
             if visible[step, point] and visible[step + 1, point]:
                 # Later steps are drawn thinner, so the direction of motion reads at a glance.
                 width_px = max(1, round(thickness * (1 - step / horizon)))
-                cv2.line(image, tuple(pixels[step, point]), tuple(pixels[step + 1, point]), color, width_px, cv2.LINE_AA)
+                cv2.line(
+                    image,
+                    tuple(pixels[step, point]),
+                    tuple(pixels[step + 1, point]),
+                    color,
+                    width_px,
+                    cv2.LINE_AA,
+                )
         start = tuple(pixels[0, point])
         if visible[0, point]:
             cv2.circle(image, start, thickness + 1, color, -1, cv2.LINE_AA)
@@ -62,8 +71,8 @@ def draw_tracks(
     vis = (vis[None] if single else vis).astype(bool)
     if len(frames) != len(tracks) or tracks.shape[:-1] != vis.shape or tracks.shape[-1] != 2:
         raise ValueError(
-            f"Shapes do not match: frames {frames_or_frame.shape}, tracks {tracks.shape} (want (N,) T, P, 2), "
-            f"vis {vis.shape} (want (N,) T, P)."
+            f"Shapes do not match: frames {frames_or_frame.shape}, tracks {tracks.shape} (want (N,) T, P, "
+            f"2), vis {vis.shape} (want (N,) T, P)."
         )
     colors = track_colors(tracks.shape[2])
     drawn = []

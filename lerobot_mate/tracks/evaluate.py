@@ -18,7 +18,11 @@ from lerobot_mate.tracks.lk import LKConfig, LKTracker
 def _percentiles(errors: list[np.ndarray], prefix: str) -> dict[str, float]:
     errors = np.concatenate(errors) if errors else np.zeros(0)
     if not len(errors):
-        return {f"{prefix}median_px": float("nan"), f"{prefix}p90_px": float("nan"), f"{prefix}mean_px": float("nan")}
+        return {
+            f"{prefix}median_px": float("nan"),
+            f"{prefix}p90_px": float("nan"),
+            f"{prefix}mean_px": float("nan"),
+        }
     return {
         f"{prefix}median_px": float(np.median(errors)),
         f"{prefix}p90_px": float(np.percentile(errors, 90)),
@@ -26,7 +30,9 @@ def _percentiles(errors: list[np.ndarray], prefix: str) -> dict[str, float]:
     }
 
 
-def _summary(tracked_errors: list[np.ndarray], visible_errors: list[np.ndarray], n_agree: int, n_steps: int, image_size) -> dict:
+def _summary(
+    tracked_errors: list[np.ndarray], visible_errors: list[np.ndarray], n_agree: int, n_steps: int, image_size
+) -> dict:
     n_tracked, n_visible = sum(map(len, tracked_errors)), sum(map(len, visible_errors))
     return {
         "image_size": image_size,
@@ -69,7 +75,11 @@ def evaluate_lk(
     tracker = LKTracker(lk)
     rng = np.random.default_rng(seed)
     totals = {camera: {"tracked": [], "visible": [], "agree": 0, "steps": 0} for camera in cameras}
-    n_episodes = dataset.meta.total_episodes if max_episodes is None else min(max_episodes, dataset.meta.total_episodes)
+    n_episodes = (
+        dataset.meta.total_episodes
+        if max_episodes is None
+        else min(max_episodes, dataset.meta.total_episodes)
+    )
     image_sizes = {}
     for episode_index in range(n_episodes):
         ground_truth = load_ground_truth(root, episode_index)
@@ -112,7 +122,9 @@ def evaluate_lk(
     return results
 
 
-def measure_annotation_throughput(repo_id: str, root: str | Path, config: TrackLabelConfig | None = None) -> dict:
+def measure_annotation_throughput(
+    repo_id: str, root: str | Path, config: TrackLabelConfig | None = None
+) -> dict:
     """Wall time of :func:`annotate_dataset` on the whole dataset (written to a temporary folder)."""
     dataset = LeRobotDataset(repo_id, root=root)
     n_frames, n_cameras = dataset.meta.total_frames, len(dataset.meta.video_keys)

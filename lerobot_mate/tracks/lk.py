@@ -6,8 +6,8 @@ when LK fails, when tracking it back one frame misses where it came from by more
 ``fb_threshold`` pixels (forward-backward consistency), or when it leaves the frame.
 """
 
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -27,7 +27,7 @@ class LKConfig:
         epsilon: LK stops iterating once a step is smaller than this, in pixels.
     """
 
-    win_size: int = 15
+    win_size: int = 9
     max_level: int = 3
     fb_threshold: float = 1.0
     min_eigen_threshold: float = 1e-3
@@ -53,7 +53,9 @@ class LKTracker:
         }
 
     def _flow(self, source: np.ndarray, target: np.ndarray, points: np.ndarray):
-        moved, status, _ = cv2.calcOpticalFlowPyrLK(source, target, points.reshape(-1, 1, 2), None, **self._lk_params)
+        moved, status, _ = cv2.calcOpticalFlowPyrLK(
+            source, target, points.reshape(-1, 1, 2), None, **self._lk_params
+        )
         return moved.reshape(-1, 2), status.reshape(-1).astype(bool)
 
     def track_windows(
@@ -75,7 +77,9 @@ class LKTracker:
             raise ValueError(f"Expected one query array per frame ({n_frames}), got {len(queries)}.")
         size = np.array([width, height], dtype=np.float32)
         # OpenCV puts pixel centres at integer coordinates; ours are at i + 0.5.
-        positions = [np.repeat((np.asarray(q, np.float32) * size - 0.5)[:, None], horizon, axis=1) for q in queries]
+        positions = [
+            np.repeat((np.asarray(q, np.float32) * size - 0.5)[:, None], horizon, axis=1) for q in queries
+        ]
         alive = [np.zeros((len(q), horizon), dtype=bool) for q in queries]
         for start in range(n_frames):
             alive[start][:, 0] = True
@@ -91,13 +95,22 @@ class LKTracker:
             moved, forward_ok = self._flow(grays[source], grays[source + 1], points)
             back, backward_ok = self._flow(grays[source + 1], grays[source], moved)
             inside = np.all((moved >= -0.5) & (moved < size - 0.5), axis=1)
-            tracked = forward_ok & backward_ok & inside & (np.linalg.norm(back - points, axis=1) <= self.config.fb_threshold)
+            tracked = (
+                forward_ok
+                & backward_ok
+                & inside
+                & (np.linalg.norm(back - points, axis=1) <= self.config.fb_threshold)
+            )
             offset = 0
             for start, idx in slots:
                 step = source + 1 - start
                 ok = tracked[offset : offset + len(idx)]
                 # Lost points keep their last position for the rest of the window.
-                positions[start][idx, step:] = np.where(ok[:, None, None], moved[offset : offset + len(idx), None], positions[start][idx, step - 1 : step])
+                positions[start][idx, step:] = np.where(
+                    ok[:, None, None],
+                    moved[offset : offset + len(idx), None],
+                    positions[start][idx, step - 1 : step],
+                )
                 alive[start][idx, step] = ok
                 offset += len(idx)
         for start in range(n_frames):

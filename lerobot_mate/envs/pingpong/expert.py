@@ -9,8 +9,8 @@ the bounce use the exact post-bounce ball state):
 3. for a candidate, solve the return: the outgoing velocity that lands the ball on ``landing_target``
    after each of ``return_flight_times`` (Newton on the flight model), keep those that clear the net,
    and invert the paddle bounce for the paddle normal and the speed along it; the slowest stroke wins;
-4. inverse kinematics (gantry + arm) for the paddle at the start of the swing, at contact and after the
-   follow-through; the first candidate all three of which are reachable is the plan.
+4. inverse kinematics (gantry + arm) for the paddle at contact and at the start of the swing; the first
+   candidate with both reachable is the plan.
 
 The joint targets then hold the swing-start pose and accelerate through the contact pose at contact
 time, so the paddle meets the ball at the planned point with the planned velocity.
@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
+from lerobot_mate.envs.pingpong.pingpong import make_pingpong_env
 from lerobot_mate.robots.z1_gantry_model import Z1GantryKinematics
 
 _PREDICTION_HORIZON = 1.3  # s: covers the rest of any serve's approach
@@ -160,9 +161,10 @@ class PingPongExpert:
             return None
         normal, paddle_speed = solution
         face_at_contact = ball_position - self.flight_model.table.ball_radius * normal
+        # Contact pose first (it must be exact), then the swing start from it: uniform acceleration from
+        # rest covers half the contact speed times the swing time.
         poses = []
-        # Uniform acceleration from rest covers half the contact speed times the swing time.
-        for offset in (0.0, -0.5 * self.swing_time, self.follow_through_time):
+        for offset in (0.0, -0.5 * self.swing_time):
             target = face_at_contact + offset * paddle_speed * normal
             # The previous solution is the natural start; the ready pose gets the arm out of a bad branch.
             for start in (initial, self.limits.home_position):
@@ -173,7 +175,9 @@ class PingPongExpert:
                 return None
             poses.append(q)
             initial = poses[0]
-        contact, start, finish = poses
+        contact, start = poses
+        # Follow through in joint space at the contact velocity 2 (contact - start) / swing_time.
+        finish = self.limits.clamp_position(contact + 2 * self.follow_through_time / self.swing_time * (contact - start))
         return start, contact, finish
 
     def solve_return(self, ball_position, ball_velocity, ball_spin) -> tuple[np.ndarray, float] | None:
@@ -266,3 +270,37 @@ class PingPongExpert:
             unknowns = unknowns - np.linalg.solve(jacobian, out[0] - outgoing)
         _, normals = outgoing_for(unknowns[None])
         return normals[0], float(unknowns[2])
+
+
+@dataclass(frozen=True)
+class ServeOutcome:
+    seed: int
+    returned: bool
+    paddle_hit: bool
+    landing_position: tuple[float, float]
+    """(x, y) of the return's first table contact (NaN if it never landed on the table)."""
+
+
+def evaluate_expert(
+    n_serves: int = 100, seed: int = 0, env_kwargs: dict | None = None, expert_kwargs: dict | None = None
+) -> list[ServeOutcome]:
+    """Run the expert on serves seeded ``seed, seed + 1, ...`` and report each outcome.
+
+    ``env_kwargs`` go to :func:`~lerobot_mate.envs.pingpong.pingpong.make_pingpong_env` (default: no
+    cameras, which the expert does not need); ``expert_kwargs`` to :class:`PingPongExpert`. The return
+    rate is the fraction of outcomes with ``returned``.
+    """
+    env = make_pingpong_env(**{"obs_type": "environment_state_agent_pos", **(env_kwargs or {})})
+    expert = PingPongExpert(env, **(expert_kwargs or {}))
+    outcomes = []
+    try:
+        for serve_seed in range(seed, seed + n_serves):
+            observation, info = env.reset(seed=serve_seed)
+            terminated = truncated = False
+            while not (terminated or truncated):
+                observation, _, terminated, truncated, info = env.step(expert(observation))
+            x, y = info["landing_position"]
+            outcomes.append(ServeOutcome(serve_seed, bool(info["is_success"]), bool(info["paddle_hit"]), (float(x), float(y))))
+    finally:
+        env.close()
+    return outcomes

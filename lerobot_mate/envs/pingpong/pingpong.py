@@ -297,6 +297,16 @@ def register_pingpong_env() -> None:
     )
 
 
+def make_pingpong_env(task: str = TASK, **env_kwargs) -> gym.Env:
+    """``gym.make`` the registered env (time limit and task attributes included) with ``env_kwargs`` for
+    :class:`PingPongEnv` (plus gym.make's ``max_episode_steps``); ``task`` must be :data:`TASK`, the only
+    one, so this also fits :func:`lerobot_mate.recording.record_expert_datasets`' ``make_env(task)``."""
+    if task != TASK:
+        raise ValueError(f"task must be {TASK!r} (the ping-pong env has one task), got {task!r}")
+    register_pingpong_env()
+    return gym.make(GYM_ID, disable_env_checker=True, **env_kwargs)
+
+
 @EnvConfig.register_subclass("pingpong")
 @dataclass
 class PingPongEnvConfig(EnvConfig):

@@ -13,7 +13,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from lerobot_mate.robots.z1_gantry_model import PADDLE_FACE_SITE, ROBOT_XML_PATH, limits_from_model
+from lerobot_mate.robots.z1_gantry_model import PADDLE_FACE_SITE, ROBOT_XML_PATH, SetpointRamp, limits_from_model
 
 SCENE_XML_PATH = Path(__file__).resolve().parent / "assets" / "pingpong.xml"
 CAMERA_NAMES = ("front", "side")
@@ -68,9 +68,9 @@ def load_scene_model(physics_timestep: float = 0.0005) -> mujoco.MjModel:
 class PingPongScene:
     """Model, data and renderers of the cell, with the robot's drives modelled as rate-limited servos.
 
-    Each call to :meth:`advance` moves the servo set-points towards the commanded joint targets no
-    faster than the joints' speed limits (a trajectory generator, as in the real drives), feeds the
-    set-point velocity forward, steps the physics and reports where the ball started touching things.
+    The drives follow :class:`~lerobot_mate.robots.z1_gantry_model.SetpointRamp` set-points (linear moves to
+    each commanded target, capped at the speed limits) with the set-point velocity fed forward; stepping
+    reports where the ball started touching things.
 
     Args:
         physics_timestep: MuJoCo time step (s), at most 1 ms.
@@ -112,7 +112,7 @@ class PingPongScene:
         self._paddle_site = self.model.site(PADDLE_FACE_SITE).id
         self._paddle_body = int(self.model.site_bodyid[self._paddle_site])
         self._ray_geom = np.zeros(1, dtype=np.int32)
-        self._setpoint = self.limits.home_position.copy()
+        self._ramp = SetpointRamp(self.limits, self.limits.home_position)
         self._touching: set[str] = set()
         self._warnings_at_reset = np.zeros(len(_INSTABILITY_WARNINGS))
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
@@ -127,8 +127,8 @@ class PingPongScene:
         spin (rad/s, world frame)."""
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self._robot_qpos] = robot_positions
-        self._setpoint = np.array(robot_positions, dtype=np.float64)
-        self.data.ctrl[self._position_actuators] = self._setpoint
+        self._ramp = SetpointRamp(self.limits, robot_positions)
+        self.data.ctrl[self._position_actuators] = robot_positions
         self.data.qpos[self._ball_qpos : self._ball_qpos + 3] = ball_position
         self.data.qpos[self._ball_qpos + 3 : self._ball_qpos + 7] = (1.0, 0.0, 0.0, 0.0)
         self.data.qvel[self._ball_dof : self._ball_dof + 3] = ball_velocity
@@ -143,10 +143,6 @@ class PingPongScene:
 
     def robot_velocities(self) -> np.ndarray:
         return self.data.qvel[self._robot_dof].copy()
-
-    def servo_setpoint(self) -> np.ndarray:
-        """Where the rate-limited servos are heading now (the last reached set-point)."""
-        return self._setpoint.copy()
 
     def ball_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Ball position (m), velocity (m/s) and spin (rad/s), all in the world frame."""
@@ -186,25 +182,30 @@ class PingPongScene:
         return bool(np.linalg.norm(self.data.qvel[self._ball_dof : self._ball_dof + 3]) > MAX_BALL_SPEED)
 
     # --- stepping ----------------------------------------------------------------------------------
-    def advance(self, joint_targets: np.ndarray, duration: float) -> list[BallEvent]:
-        """Drive the servos towards ``joint_targets`` (already within the joint ranges) for ``duration`` s.
+    def command(self, joint_targets: np.ndarray, period: float) -> None:
+        """Send the drives to ``joint_targets`` (within the joint ranges), to be reached in ``period`` seconds
+        if the speed limits allow; :meth:`step` then moves the set-points linearly."""
+        self._ramp.retarget(joint_targets, period)
 
-        The set-points move linearly so they arrive at the targets at the end of ``duration``, as drives do
-        between successive position commands, but never faster than the speed limits. Returns the ball
-        contacts that started meanwhile, in time order. Check :meth:`is_unstable` afterwards.
+    def step(self, n_steps: int) -> list[BallEvent]:
+        """Run ``n_steps`` physics steps; returns the ball contacts that started meanwhile, in time order.
+
+        Check :meth:`is_unstable` afterwards.
         """
         dt = self.model.opt.timestep
-        n_steps = max(1, round(duration / dt))
-        speed = np.minimum(np.abs(joint_targets - self._setpoint) / (n_steps * dt), self.limits.max_velocity)
         events: list[BallEvent] = []
         for _ in range(n_steps):
-            previous = self._setpoint
-            self._setpoint = previous + np.clip(joint_targets - previous, -speed * dt, speed * dt)
-            self.data.ctrl[self._position_actuators] = self._setpoint
-            self.data.ctrl[self._velocity_actuators] = (self._setpoint - previous) / dt
+            setpoint, setpoint_velocity = self._ramp.step(dt)
+            self.data.ctrl[self._position_actuators] = setpoint
+            self.data.ctrl[self._velocity_actuators] = setpoint_velocity
             mujoco.mj_step(self.model, self.data)
             events.extend(self._new_ball_contacts())
         return events
+
+    def advance(self, joint_targets: np.ndarray, duration: float) -> list[BallEvent]:
+        """:meth:`command` the targets for ``duration`` seconds and :meth:`step` through it."""
+        self.command(joint_targets, duration)
+        return self.step(max(1, round(duration / self.model.opt.timestep)))
 
     def _new_ball_contacts(self) -> list[BallEvent]:
         touching, events = set(), []

@@ -112,10 +112,12 @@
                         actuatorfrcrange="-30 30"/>
                       <geom class="link" type="cylinder" pos="0.025 0 0" size="0.03 0.025" zaxis="1 0 0"/>
 
-                      <!-- Paddle as a face plate on the flange: face normal = link06 x axis. The collision
-                           cylinder is 4 cm thick so a 20 m/s ball cannot sink through it (soft contacts
-                           penetrate about v / sqrt(k)); the rubber face is its front (+x) end. -->
-                      <body name="paddle" pos="0.05 0 0" gravcomp="1">
+                      <!-- Paddle as a face plate on the flange, cocked 30 deg up about link06's y axis:
+                           returns need the face tilted 15-45 deg up, which this puts mid-range for the
+                           wrist instead of at its limits. Face normal = the paddle body's x axis. The
+                           collision cylinder is 4 cm thick so a 20 m/s ball cannot sink through it (soft
+                           contacts penetrate about v / sqrt(k)); the rubber face is its front (+x) end. -->
+                      <body name="paddle" pos="0.05 0 0" euler="0 -0.5236 0" gravcomp="1">
                         <inertial pos="0.1 0 0" mass="0.17" diaginertia="0.00048 0.00027 0.00027"/>
                         <geom name="paddle_handle" class="joint_cap" type="cylinder" pos="0.045 0 0" size="0.012 0.045"
                           zaxis="1 0 0"/>
@@ -163,7 +165,7 @@
     <!-- Per-joint speed limits (m/s for the rails, rad/s for the arm), in actuator order. The Z1 joints
          are limited to 3.1415 rad/s; the rails to speeds typical of belt-driven linear axes. -->
     <numeric name="max_velocity" data="2.0 2.5 3.1415 3.1415 3.1415 3.1415 3.1415 3.1415"/>
-    <!-- Ready pose: rails centred, Z1 at menagerie's "home" keyframe (paddle face forward, 0.79 m up). -->
+    <!-- Ready pose: rails centred, Z1 at menagerie's "home" keyframe (paddle face 0.86 m up, towards the net, tilted 30 deg up). -->
     <numeric name="home_position" data="0 0 0 0.785 -0.261 -0.523 0 0"/>
   </custom>
 </mujoco>
