@@ -236,3 +236,28 @@ def test_lerobot_train_then_lerobot_eval_on_metaworld(tmp_path):
     assert evaluation.returncode == 0, evaluation.stderr[-3000:]
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert 0.0 <= info["overall"]["pc_success"] <= 100.0
+
+
+def test_lerobot_train_with_in_training_eval_on_the_project_env(tmp_path):
+    """`--env.type` + `--eval_freq` during training, on the project's two-camera MetaWorld env."""
+    pytest.importorskip("metaworld")
+    cameras = ("corner", "gripper")
+    dataset_root = tmp_path / "data"
+    make_synthetic_track_dataset(
+        dataset_root, num_episodes=2, episode_length=8, image_size=32, cameras=cameras, state_dim=4, pool_size=40
+    )
+    run = tmp_path / "run"
+    train = subprocess.run(
+        [
+            str(BIN / "lerobot-train"), "--policy.type=mate", "--policy.device=cpu", "--policy.push_to_hub=false",
+            f"--policy.track_model_path={save_track_model(tmp_path / 'track', cameras)}",
+            "--dataset.repo_id=local/synthetic_tracks", f"--dataset.root={dataset_root}", f"--output_dir={run}",
+            "--steps=2", "--batch_size=2", "--num_workers=0", "--eval_freq=2", "--save_freq=2", "--wandb.enable=false",
+            "--env.type=mwsuite", "--env.task=reach-v3", "--env.image_size=32", "--env.episode_length=5",
+            "--eval.n_episodes=1", "--eval.batch_size=1", *POLICY_FLAGS,
+        ],
+        capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert train.returncode == 0, train.stderr[-3000:]
+    assert "pc_success" in train.stdout + train.stderr
+    assert list((run / "eval").rglob("*.mp4")), "in-training evaluation wrote no rollout video"

@@ -25,8 +25,8 @@ GYM_NAMESPACE = "gym_mwsuite"
 # Our camera name -> (MetaWorld camera, whether its image must be rotated by 180 degrees).
 # corner2 renders upside down and mirrored; LeRobot undoes it with np.flip(img, (0, 1)) too.
 CAMERAS = {"corner": ("corner2", True), "gripper": ("gripperPOV", False)}
-# A small, quick, mixed suite (articulated objects, a button, pushing and pick-and-place); the
-# experts solve each of these in 1-2 s of sim time.
+# A small, quick, mixed suite (a button, articulated objects, pushing, pick-and-place): with 0.1 action
+# noise the experts solved 15 of 15 episodes in 57-112 steps.
 FEW_DEMO_TASKS = ("button-press-v3", "door-open-v3", "drawer-open-v3", "push-v3", "pick-place-v3")
 
 
@@ -101,7 +101,8 @@ class MWSuiteEnv(gym.Env):
     - ``image_size``: side of the square camera images in pixels.
     - ``cameras``: which of ``"corner"`` and ``"gripper"`` to render, in observation order.
     - ``episode_length``: steps before truncation (MetaWorld allows at most 500).
-    - ``n_ground_truth_points``: size of the ground-truth point set drawn at each reset.
+    - ``n_ground_truth_points``: size of the ground-truth point set drawn at each reset (0: none,
+      ``ground_truth_points()`` returns ``{}`` and no depth is rendered).
     - ``occlusion_tolerance``: a point counts as visible while it is at most this fraction of its
       depth behind the rendered surface at its pixel (absorbs the half-pixel sampling offset).
     - ``render_mode``: only ``"rgb_array"``; ``render()`` returns the first camera's latest image.

@@ -29,6 +29,7 @@
     <texture name="floor_grid" type="2d" builtin="checker" rgb1="0.36 0.25 0.2" rgb2="0.33 0.22 0.18" width="64"
       height="64"/>
     <material name="floor" texture="floor_grid" texrepeat="12 12"/>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.6 0.7" rgb2="0.2 0.22 0.28" width="32" height="32"/>
   </asset>
 
   <default>
@@ -47,8 +48,8 @@
 
   <worldbody>
     <light name="overhead" pos="0 0 4" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.5 0.5 0.5"/>
-    <camera name="front" pos="-3.6 0 2.1" xyaxes="0 -1 0 0.369 0 0.9294" fovy="50"/>
-    <camera name="side" pos="-0.9 -3.2 1.6" xyaxes="1 0 0 0 0.2137 0.9769" fovy="55"/>
+    <camera name="front" pos="-3.3 0 1.75" xyaxes="0 -1 0 0.3113 0 0.9503" fovy="42"/>
+    <camera name="side" pos="-0.7 -2.7 1.45" xyaxes="1 0 0 0 0.1996 0.9799" fovy="55"/>
 
     <geom name="floor" class="scene" type="plane" size="6 6 0.1" material="floor"/>
 

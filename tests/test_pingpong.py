@@ -1,0 +1,245 @@
+"""Table-tennis env: ITTF physics, gymnasium/LeRobot API, serves, the scripted expert, bad input."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+from lerobot.envs.factory import make_env, make_env_pre_post_processors
+from lerobot.envs.utils import preprocess_observation
+from lerobot.processor import PolicyProcessorPipeline
+from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
+from lerobot.scripts.lerobot_eval import rollout
+from lerobot.utils.constants import OBS_IMAGES, OBS_STATE
+
+from lerobot_mate.envs.pingpong import GYM_ID, PingPongEnv, PingPongEnvConfig
+from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
+from lerobot_mate.envs.pingpong.expert import PingPongExpert, evaluate_expert
+from lerobot_mate.envs.pingpong.pingpong import TASK_DESCRIPTION, make_pingpong_env
+from lerobot_mate.envs.pingpong.scene import PingPongScene
+
+AIR_DENSITY = 1.225
+DRAG_COEFFICIENT = 0.5
+
+
+@pytest.fixture(scope="module")
+def scene():
+    scene = PingPongScene()
+    yield scene
+    scene.close()
+
+
+def _run_ball(scene, position, velocity, seconds):
+    """Robot parked at home; ball launched; returns positions and velocities after every physics step."""
+    home = scene.limits.home_position
+    scene.reset(home, position, velocity, np.zeros(3))
+    scene.command(home, seconds)
+    positions, velocities = [], []
+    for _ in range(round(seconds / scene.model.opt.timestep)):
+        scene.step(1)
+        position, velocity, _ = scene.ball_state()
+        positions.append(position)
+        velocities.append(velocity)
+    return np.array(positions), np.array(velocities)
+
+
+def test_drop_from_30_cm_bounces_to_23_cm(scene):
+    # ITTF law 2.1.3: a ball dropped from 30 cm bounces about 23 cm (bottom of the ball above the table).
+    table = scene.table
+    rest = table.surface_height + table.ball_radius
+    positions, velocities = _run_ball(scene, (0.5, 0.0, rest + 0.30), (0.0, 0.0, 0.0), 1.0)
+    rising = np.flatnonzero(velocities[:, 2] > 0)[0]
+    falling_again = rising + np.flatnonzero(velocities[rising:, 2] < 0)[0]
+    bounce_height = positions[falling_again, 2] - rest
+    assert 0.21 <= bounce_height <= 0.25, bounce_height
+
+
+def test_drag_deceleration_at_10_m_s_matches_cd_05(scene):
+    # Theory: a = rho C_d (pi r^2) v^2 / (2 m) = 14.25 m/s^2 for C_d 0.5 at 10 m/s.
+    ball = scene.model.body("ball")
+    radius = scene.table.ball_radius
+    theory = 0.5 * AIR_DENSITY * DRAG_COEFFICIENT * np.pi * radius**2 * 10.0**2 / ball.mass[0]
+    _, velocities = _run_ball(scene, (0.0, 0.0, 3.0), (10.0, 0.0, 0.0), 0.02)
+    measured = (10.0 - velocities[-1, 0]) / 0.02
+    assert abs(measured - theory) / theory < 0.15, (measured, theory)
+
+
+def test_paddle_stops_a_20_m_s_ball(scene):
+    home = scene.limits.home_position
+    scene.reset(home, (0.0, 0.0, 3.0), np.zeros(3), np.zeros(3))
+    face, normal = scene.paddle_pose()
+    radius = scene.table.ball_radius
+    start = face + (radius + 0.03) * normal
+    positions, velocities = _run_ball(scene, start, -20.0 * normal, 0.02)
+    depth_in_front_of_face = (positions - face) @ normal - radius
+    back_face_depth = -0.04  # the collision cylinder is 4 cm thick
+    assert depth_in_front_of_face.min() > back_face_depth, depth_in_front_of_face.min()
+    assert velocities[-1] @ normal > 10.0  # bounced back, not through
+
+
+def test_flight_model_predicts_the_simulated_serve(scene):
+    model = BallFlightModel.identify(scene)
+    position, velocity, spin = np.array([1.6, 0.1, 1.0]), np.array([-6.0, -0.3, 1.7]), np.array([20.0, -40.0, 30.0])
+    flight = model.predict(position, velocity, spin, 0.6)
+    positions, _ = _run_ball(scene, position, velocity, 0.6)  # no spin in the simulated ball: check both agree
+    no_spin = model.predict(position, velocity, np.zeros(3), 0.6)
+    assert np.linalg.norm(no_spin.positions[-1, 0] - positions[-1]) < 0.03
+    assert not np.allclose(flight.positions[-1, 0], no_spin.positions[-1, 0], atol=0.01)  # spin matters
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = PingPongEnv(
+        obs_type="pixels_agent_pos_environment_state",
+        camera_names=("front", "side"),
+        observation_width=48,
+        observation_height=32,
+        visualization_width=64,
+        visualization_height=48,
+    )
+    yield env
+    env.close()
+
+
+def test_check_env_passes(env):
+    check_env(env, skip_render_check=False)
+
+
+def test_observation_and_render_shapes(env):
+    observation, info = env.reset(seed=0)
+    assert set(observation) == {"pixels", "agent_pos", "environment_state"}
+    assert {name: image.shape for name, image in observation["pixels"].items()} == {
+        "front": (32, 48, 3),
+        "side": (32, 48, 3),
+    }
+    assert observation["agent_pos"].shape == (8,) and observation["environment_state"].shape == (6,)
+    assert env.render().shape == (48, 64, 3)
+    assert info["is_success"] is False
+    assert env.metadata["render_fps"] == 100
+
+
+def test_same_seed_same_serve(env):
+    first, _ = env.reset(seed=7)
+    again, _ = env.reset(seed=7)
+    other, _ = env.reset(seed=8)
+    np.testing.assert_array_equal(first["environment_state"], again["environment_state"])
+    np.testing.assert_array_equal(first["pixels"]["front"], again["pixels"]["front"])
+    assert not np.allclose(first["environment_state"], other["environment_state"])
+
+
+def test_serves_are_legal_in_the_simulator(scene):
+    # The launcher's acceptance test uses the flight model; check its serves against MuJoCo itself.
+    env = PingPongEnv(obs_type="environment_state_agent_pos")
+    table = scene.table
+    try:
+        for seed in range(5):
+            env.reset(seed=seed)
+            position, velocity, spin = env.scene.ball_state()
+            scene.reset(scene.limits.home_position, position, velocity, spin)
+            scene.command(scene.limits.home_position, 1.0)
+            crossed_net = False
+            while True:
+                ball_before = scene.ball_state()[0]
+                events = scene.step(1)
+                ball = scene.ball_state()[0]
+                if ball_before[0] > 0 >= ball[0]:
+                    assert ball[2] - table.ball_radius > table.net_top_height, f"seed {seed} hits the net"
+                    crossed_net = True
+                if events:
+                    first = events[0]
+                    assert first.surface == "table" and crossed_net, (seed, first)
+                    assert -table.half_length < first.position[0] < 0, (seed, first.position)
+                    break
+    finally:
+        env.close()
+
+
+def test_registered_env_has_time_limit_and_task():
+    env = gym.make(GYM_ID, obs_type="environment_state_agent_pos")
+    try:
+        assert env.spec.max_episode_steps == 250
+        assert env.task_description == TASK_DESCRIPTION  # visible on the outermost wrapper, for lerobot-eval
+    finally:
+        env.close()
+
+
+def test_bad_actions_raise_or_clip():
+    env = make_pingpong_env(obs_type="environment_state_agent_pos")
+    try:
+        env.reset(seed=0)
+        home = env.unwrapped.limits.home_position
+        with pytest.raises(ValueError, match="action must have shape"):
+            env.step(np.zeros(7))
+        with pytest.raises(ValueError, match="non-finite.*joint3"):
+            env.step(np.where(np.arange(8) == 4, np.nan, home))
+        beyond = home.copy()
+        beyond[1] = 5.0  # gantry_y is limited to +-0.8 m
+        for _ in range(60):
+            observation, *_ = env.step(beyond)
+        assert 0.7 < observation["agent_pos"][1] < 0.82
+    finally:
+        env.close()
+
+
+def test_simulation_blow_up_ends_the_episode_as_a_failure():
+    env = make_pingpong_env(obs_type="environment_state_agent_pos")
+    try:
+        env.reset(seed=0)
+        home = env.unwrapped.limits.home_position
+        env.step(home)
+        env.unwrapped.scene.data.qacc_warmstart[:] = 1e30  # garbage solver state: MuJoCo flags bad accelerations
+        env.unwrapped.scene.data.qvel[:] = 1e30
+        _, reward, terminated, truncated, info = env.step(home)
+        assert terminated and not truncated and reward == 0.0
+        assert info["sim_unstable"] and not info["is_success"]
+    finally:
+        env.close()
+
+
+def test_expert_returns_at_least_90_percent_of_30_serves():
+    outcomes = evaluate_expert(n_serves=30, seed=1000)
+    return_rate = np.mean([outcome.returned for outcome in outcomes])
+    assert return_rate >= 0.9, [outcome for outcome in outcomes if not outcome.returned]
+    landed = np.array([outcome.landing_position for outcome in outcomes if outcome.returned])
+    assert np.all(landed[:, 0] > 0)
+
+
+class _ExpertPolicy(torch.nn.Module):
+    """Plays the scripted expert in each sub-env of a LeRobot vector env (a real policy, for eval plumbing)."""
+
+    def __init__(self, vector_env):
+        super().__init__()
+        self.experts = [PingPongExpert(sub_env) for sub_env in vector_env.envs]
+        self.seen_tasks = set()
+
+    def reset(self):
+        pass
+
+    def select_action(self, batch):
+        self.seen_tasks.update(batch["task"])
+        actions = [expert(None) for expert in self.experts]
+        return torch.from_numpy(np.stack(actions))
+
+
+def test_lerobot_eval_rollout_counts_returns():
+    config = PingPongEnvConfig(observation_width=32, observation_height=32)
+    assert config.features_map == {"action": "action", "agent_pos": OBS_STATE, "pixels/front": f"{OBS_IMAGES}.front"}
+    vector_env = make_env(config, n_envs=2)["pingpong"][0]
+    try:
+        observation, _ = vector_env.reset(seed=[0, 1])
+        assert set(preprocess_observation(observation)) == {f"{OBS_IMAGES}.front", OBS_STATE}
+        env_pre, env_post = make_env_pre_post_processors(config, None)
+        identity = PolicyProcessorPipeline(steps=[])
+        actions_identity = PolicyProcessorPipeline(
+            steps=[], to_transition=policy_action_to_transition, to_output=transition_to_policy_action
+        )
+        policy = _ExpertPolicy(vector_env)
+        data = rollout(vector_env, policy, env_pre, env_post, identity, actions_identity, seeds=[0, 1])
+    finally:
+        vector_env.close()
+    assert policy.seen_tasks == {TASK_DESCRIPTION}
+    # As lerobot-eval's pc_success: a success up to each env's first done (later steps are a new serve).
+    first_done = torch.argmax(data["done"].to(int), dim=1)
+    up_to_done = torch.arange(data["success"].shape[1])[None] <= first_done[:, None]
+    returned = (data["success"] & up_to_done).any(dim=1).tolist()
+    assert returned == [outcome.returned for outcome in evaluate_expert(n_serves=2, seed=0)]
