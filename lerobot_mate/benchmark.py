@@ -25,7 +25,8 @@ BIN = Path(sys.executable).parent
 
 @dataclass(frozen=True)
 class Profile:
-    """Sizes of one benchmark scale; ``cpu`` keeps a cell well under an hour on 2 cores."""
+    """Sizes of one benchmark scale: ``toy`` (tests), ``demo`` (``make demo``, about 30 minutes for two
+    variants on 2 cores), ``cpu`` (a cell well under an hour on 2 cores), ``paper`` (ATM's sizes)."""
 
     name: str
     n_demos: int
@@ -59,6 +60,14 @@ PROFILES = {
                          n_action_steps=4),
         diffusion_flags=_flags("", down_dims="[16,32]", diffusion_step_embed_dim=16, num_inference_steps=2,
                                horizon=8, n_action_steps=4, spatial_softmax_num_keypoints=8),
+    ),
+    "demo": Profile(
+        name="demo", n_demos=5, n_videos=10, image_size=64, episode_length=150, eval_episodes=5,
+        track_steps=600, policy_steps=600, batch_size=16, tasks=("button-press-v3", "drawer-open-v3"),
+        track_flags=_flags("track_transformer.", dim=128, depth=4, heads=4, dim_head=32, ffn_hidden_dim=512,
+                           image_size=64, patch_size=8),
+        policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=4, spatial_depth=2, temporal_depth=2,
+                            head_hidden_dim=256),
     ),
     "cpu": Profile(
         name="cpu", n_demos=10, n_videos=50, image_size=64, episode_length=200, eval_episodes=10,

@@ -14,13 +14,16 @@ from lerobot.utils.constants import OBS_IMAGES, OBS_STATE
 
 from lerobot_mate.envs.pingpong import GYM_ID, PingPongEnv, PingPongEnvConfig
 from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
+from lerobot_mate.envs.pingpong.calibration import (
+    drag_deceleration,
+    drop_bounce_height,
+    paddle_impact,
+    simulate_ball,
+    theoretical_drag_deceleration,
+)
 from lerobot_mate.envs.pingpong.expert import PingPongExpert, evaluate_expert
 from lerobot_mate.envs.pingpong.pingpong import TASK_DESCRIPTION, make_pingpong_env
 from lerobot_mate.envs.pingpong.scene import PingPongScene
-
-AIR_DENSITY = 1.225
-DRAG_COEFFICIENT = 0.5
-
 
 @pytest.fixture(scope="module")
 def scene():
@@ -29,62 +32,30 @@ def scene():
     scene.close()
 
 
-def _run_ball(scene, position, velocity, seconds):
-    """Robot parked at home; ball launched; returns positions and velocities after every physics step."""
-    home = scene.limits.home_position
-    scene.reset(home, position, velocity, np.zeros(3))
-    scene.command(home, seconds)
-    positions, velocities = [], []
-    for _ in range(round(seconds / scene.model.opt.timestep)):
-        scene.step(1)
-        position, velocity, _ = scene.ball_state()
-        positions.append(position)
-        velocities.append(velocity)
-    return np.array(positions), np.array(velocities)
-
-
 def test_drop_from_30_cm_bounces_to_23_cm(scene):
-    # ITTF law 2.1.3: a ball dropped from 30 cm bounces about 23 cm (bottom of the ball above the table).
-    table = scene.table
-    rest = table.surface_height + table.ball_radius
-    positions, velocities = _run_ball(scene, (0.5, 0.0, rest + 0.30), (0.0, 0.0, 0.0), 1.0)
-    rising = np.flatnonzero(velocities[:, 2] > 0)[0]
-    falling_again = rising + np.flatnonzero(velocities[rising:, 2] < 0)[0]
-    bounce_height = positions[falling_again, 2] - rest
-    assert 0.21 <= bounce_height <= 0.25, bounce_height
+    # ITTF law 2.1.3: a ball dropped from 30 cm bounces about 23 cm.
+    assert 0.21 <= drop_bounce_height(scene, 0.30) <= 0.25
 
 
 def test_drag_deceleration_at_10_m_s_matches_cd_05(scene):
-    # Theory: a = rho C_d (pi r^2) v^2 / (2 m) = 14.25 m/s^2 for C_d 0.5 at 10 m/s.
-    ball = scene.model.body("ball")
-    radius = scene.table.ball_radius
-    theory = 0.5 * AIR_DENSITY * DRAG_COEFFICIENT * np.pi * radius**2 * 10.0**2 / ball.mass[0]
-    _, velocities = _run_ball(scene, (0.0, 0.0, 3.0), (10.0, 0.0, 0.0), 0.02)
-    measured = (10.0 - velocities[-1, 0]) / 0.02
-    assert abs(measured - theory) / theory < 0.15, (measured, theory)
+    theory = theoretical_drag_deceleration(scene, 10.0)
+    assert 14.0 < theory < 14.5  # C_d 0.5, rho 1.225, 40 mm, 2.7 g
+    assert abs(drag_deceleration(scene, 10.0) - theory) / theory < 0.15
 
 
 def test_paddle_stops_a_20_m_s_ball(scene):
-    home = scene.limits.home_position
-    scene.reset(home, (0.0, 0.0, 3.0), np.zeros(3), np.zeros(3))
-    face, normal = scene.paddle_pose()
-    radius = scene.table.ball_radius
-    start = face + (radius + 0.03) * normal
-    positions, velocities = _run_ball(scene, start, -20.0 * normal, 0.02)
-    depth_in_front_of_face = (positions - face) @ normal - radius
-    back_face_depth = -0.04  # the collision cylinder is 4 cm thick
-    assert depth_in_front_of_face.min() > back_face_depth, depth_in_front_of_face.min()
-    assert velocities[-1] @ normal > 10.0  # bounced back, not through
+    penetration, rebound = paddle_impact(scene, 20.0)
+    assert penetration < 0.04  # the collision cylinder is 4 cm thick
+    assert 0.7 < rebound < 0.95  # bounced back like a racket (normal restitution ~0.83)
 
 
 def test_flight_model_predicts_the_simulated_serve(scene):
     model = BallFlightModel.identify(scene)
-    position, velocity, spin = np.array([1.6, 0.1, 1.0]), np.array([-6.0, -0.3, 1.7]), np.array([20.0, -40.0, 30.0])
-    flight = model.predict(position, velocity, spin, 0.6)
-    positions, _ = _run_ball(scene, position, velocity, 0.6)  # no spin in the simulated ball: check both agree
-    no_spin = model.predict(position, velocity, np.zeros(3), 0.6)
-    assert np.linalg.norm(no_spin.positions[-1, 0] - positions[-1]) < 0.03
-    assert not np.allclose(flight.positions[-1, 0], no_spin.positions[-1, 0], atol=0.01)  # spin matters
+    position, velocity = np.array([1.6, 0.1, 1.0]), np.array([-6.0, -0.3, 1.7])
+    simulated, _ = simulate_ball(scene, position, velocity, 0.6)  # crosses the net and bounces at ~0.4 s
+    flight = model.predict(position, velocity, np.zeros(3), 0.6)
+    assert np.linalg.norm(flight.positions[-1, 0] - simulated[-1]) < 0.02
+    assert flight.bounce_positions[0, 0] < 0 and flight.net_clearance[0] > 0
 
 
 @pytest.fixture(scope="module")

@@ -299,7 +299,7 @@ def evaluate_expert(
             terminated = truncated = False
             while not (terminated or truncated):
                 observation, _, terminated, truncated, info = env.step(expert(observation))
-            x, y = info["landing_position"]
+            x, y = info.get("landing_position", (np.nan, np.nan))
             outcomes.append(ServeOutcome(serve_seed, bool(info["is_success"]), bool(info["paddle_hit"]), (float(x), float(y))))
     finally:
         env.close()

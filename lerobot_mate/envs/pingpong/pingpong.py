@@ -93,8 +93,8 @@ class PingPongEnv(gym.Env):
     diverges (`info["sim_unstable"] = True`; the observation is then the last one before the blow-up).
     Truncated by the time limit (`max_episode_steps`, 250 steps = 2.5 s at 100 Hz).
 
-    `info`: `is_success`, `paddle_hit` (the paddle has touched the ball), `landing_position` ((x, y) of the
-    return's first table contact, NaN before), `sim_unstable`.
+    `info`: `is_success`, `paddle_hit` (the paddle has touched the ball), `sim_unstable`, and once the
+    return has touched the table, `landing_position` ((x, y) of that first contact).
 
     ## Arguments
     - `obs_type`: see above.
@@ -186,7 +186,7 @@ class PingPongEnv(gym.Env):
 
     def _reset_episode_flags(self) -> None:
         self.paddle_hit = False
-        self.landing_position = np.full(2, np.nan)
+        self.landing_position: np.ndarray | None = None
         self.own_half_bounces = 0
         self._unstable = False
         self._last_observation = None
@@ -230,12 +230,10 @@ class PingPongEnv(gym.Env):
         return False, False
 
     def _info(self, success: bool) -> dict:
-        return {
-            "is_success": bool(success),
-            "paddle_hit": self.paddle_hit,
-            "landing_position": self.landing_position.copy(),
-            "sim_unstable": self._unstable,
-        }
+        info = {"is_success": bool(success), "paddle_hit": self.paddle_hit, "sim_unstable": self._unstable}
+        if self.landing_position is not None:
+            info["landing_position"] = self.landing_position.copy()
+        return info
 
     def _observation(self) -> dict:
         observation: dict = {}

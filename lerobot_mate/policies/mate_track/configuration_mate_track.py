@@ -110,8 +110,9 @@ class MATETrackConfig(PreTrainedConfig):
         mask_ratio: share of image patches replaced by a mask token in training (ATM: 0.5).
         track_loss_weight, image_loss_weight: weights of the track MSE and the masked-patch
             reconstruction MSE (ATM: 10 and 1).
-        occluded_track_weight: weight of points not visible at a step in the track loss (1.0 = ATM's
-            training, which ignores visibility; ATM validates with 0.1).
+        occluded_track_weight: weight of points not visible at a step in the track loss. ATM trains
+            with 1.0 (visibility ignored) and validates with 0.1; we default to 0.1 because Lucas-Kanade
+            labels hold a lost point at its last position, which is not where it is.
         augment_shift: random shift in pixels (replicate pad, crop) applied to frame and tracks alike.
         augment_color: strength of a random brightness/contrast jitter (0 = off).
         augment_prob: probability that a sample is augmented (ATM: 0.9).
@@ -127,7 +128,7 @@ class MATETrackConfig(PreTrainedConfig):
     mask_ratio: float = 0.5
     track_loss_weight: float = 10.0
     image_loss_weight: float = 1.0
-    occluded_track_weight: float = 1.0
+    occluded_track_weight: float = 0.1
     augment_shift: int = 4
     augment_color: float = 0.3
     augment_prob: float = 0.9
