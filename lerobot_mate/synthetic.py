@@ -13,6 +13,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.constants import OBS_IMAGE, OBS_IMAGES
 
 from lerobot_mate.policies.mate_track.configuration_mate_track import track_feature_keys
+from lerobot_mate.tracks.backends import window_indices
 
 TASKS = {"slide the squares right": (1.0, 0.3), "slide the squares left": (-1.0, -0.3)}
 SQUARE_COLOURS = np.array([[230, 40, 40], [40, 200, 60], [50, 80, 230]], dtype=np.uint8)
@@ -21,15 +22,6 @@ SQUARE_COLOURS = np.array([[230, 40, 40], [40, 200, 60], [50, 80, 230]], dtype=n
 def image_key(camera: str) -> str:
     """Feature key of a camera; "image" is LeRobot's single-camera key ``observation.image``."""
     return OBS_IMAGE if camera == "image" else f"{OBS_IMAGES}.{camera}"
-
-
-def window_tracks(positions: np.ndarray, visible: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-frame windows [t, t+horizon) of whole-episode tracks, the end padded with the last frame.
-
-    positions (L, P, 2), visible (L, P) -> (L, horizon, P, 2), (L, horizon, P)."""
-    length = positions.shape[0]
-    index = np.minimum(np.arange(length)[:, None] + np.arange(horizon)[None, :], length - 1)  # (L, horizon)
-    return positions[index], visible[index]
 
 
 def _render(size: int, centres: np.ndarray, half: float, background: np.ndarray) -> np.ndarray:
@@ -98,7 +90,8 @@ def make_synthetic_track_dataset(
         positions = np.concatenate(
             [centres[:, owner] + offset[None], np.broadcast_to(static, (episode_length, *static.shape))], axis=1
         )
-        tracks, vis = window_tracks(positions, np.ones(positions.shape[:2], dtype=np.float32), horizon)
+        window = window_indices(episode_length, horizon)  # (L, horizon)
+        tracks, vis = positions[window], np.ones(window.shape + (pool_size,), dtype=np.float32)
 
         backgrounds = {
             cam: np.stack(np.broadcast_arrays(gradient[None, :], gradient[:, None], 100.0 + 40 * i), -1)

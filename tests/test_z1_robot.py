@@ -75,11 +75,11 @@ def test_sim_round_trip_moves_towards_the_target_and_clamps(tmp_path):
         sent = robot.send_action(target)
         assert sent["gantry_y.pos"] == pytest.approx(0.8)
         assert sent["joint1.pos"] == pytest.approx(start[2] + 0.4)
-        for _ in range(10):  # 0.1 s at 100 Hz
+        for _ in range(10):  # 11 commands = 0.11 s at 100 Hz
             robot.send_action(target)
-        moved = robot.get_observation()
+        moved = robot.get_observation()["joint1.pos"] - start[2]
         # 0.4 rad at the 3.14 rad/s limit takes 0.13 s: partway there, and no faster than the limit allows.
-        assert start[2] + 0.15 < moved["joint1.pos"] < start[2] + 0.4
+        assert 0.2 < moved < 0.11 * 3.1415 + 0.01, moved
         for _ in range(60):
             robot.send_action(target)
         settled = robot.get_observation()

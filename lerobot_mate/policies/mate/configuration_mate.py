@@ -5,17 +5,16 @@ from pathlib import Path
 
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import FeatureType, NormalizationMode
-from lerobot.optim.optimizers import AdamWConfig
-from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 from lerobot.utils.constants import OBS_STATE
 
 from lerobot_mate.moe import MoEConfig
+from lerobot_mate.policies.training_presets import AdamWCosinePreset
 from lerobot_mate.policies.mate_track.configuration_mate_track import TrackTransformerConfig, camera_name
 
 
 @PreTrainedConfig.register_subclass("mate")
 @dataclass
-class MATEConfig(PreTrainedConfig):
+class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     """ATM's track-guided behaviour cloning, guided by a frozen ``mate_track`` trajectory model.
 
     At every step of a history window, each camera's frame is patch-encoded, the frozen trajectory model
@@ -123,21 +122,6 @@ class MATEConfig(PreTrainedConfig):
     @property
     def num_query_points(self) -> int:
         return 2 * self.query_grid**2
-
-    def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(
-            lr=self.optimizer_lr,
-            weight_decay=self.optimizer_weight_decay,
-            grad_clip_norm=self.optimizer_grad_clip_norm,
-        )
-
-    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
-        return CosineDecayWithWarmupSchedulerConfig(
-            num_warmup_steps=self.scheduler_warmup_steps,
-            num_decay_steps=self.scheduler_decay_steps,
-            peak_lr=self.optimizer_lr,
-            decay_lr=0.0,
-        )
 
     def validate_features(self) -> None:
         """Keeps the cameras and ``observation.state`` as inputs (a dataset's track labels are not policy

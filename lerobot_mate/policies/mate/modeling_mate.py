@@ -21,6 +21,7 @@ from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackC
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy, TrackTransformer, sincos_1d
 from lerobot_mate.telemetry import TelemetryLog
 from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING
+from lerobot_mate.tracks.queries import double_grid
 from lerobot_mate.transformer import RoutingSummary, Transformer
 
 
@@ -54,7 +55,8 @@ class MATEPolicy(PreTrainedPolicy):
             self.track_model.requires_grad_(False).eval()
         # Saved with the weights, so a checkpoint knows its trajectory model is the trained one.
         self.register_buffer("track_model_loaded", torch.tensor(track_source is not None))
-        self.register_buffer("track_queries", double_grid(config.query_grid), persistent=False)
+        # ATM queries the frozen model on its fixed double grid (method.md §1.5).
+        self.register_buffer("track_queries", torch.from_numpy(double_grid(config.query_grid)), persistent=False)
 
         state = config.robot_state_feature
         self.model = MATEModel(
@@ -281,16 +283,6 @@ def mlp(in_dim: int, hidden: int, layers: int, out_dim: int) -> nn.Sequential:
     dims = [in_dim] + [hidden] * layers
     blocks = [m for a, b in zip(dims[:-1], dims[1:], strict=True) for m in (nn.Linear(a, b), nn.ReLU())]
     return nn.Sequential(*blocks, nn.Linear(dims[-1], out_dim))
-
-
-def double_grid(size: int) -> Tensor:
-    """ATM's query points: a size x size grid on [0.05, 0.85]^2 and one on [0.15, 0.95]^2, (2 size^2, 2)."""
-    grids = []
-    for low, high in ((0.05, 0.85), (0.15, 0.95)):
-        axis = torch.linspace(low, high, size)
-        ys, xs = torch.meshgrid(axis, axis, indexing="ij")
-        grids.append(torch.stack([xs.flatten(), ys.flatten()], dim=-1))
-    return torch.cat(grids)
 
 
 def window_frame_indices(index: Tensor, pad: Tensor) -> Tensor:

@@ -4,11 +4,10 @@ from dataclasses import dataclass, field
 
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
-from lerobot.optim.optimizers import AdamWConfig
-from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 from lerobot.utils.constants import OBS_IMAGE, OBS_IMAGES
 
 from lerobot_mate.moe import MoEConfig
+from lerobot_mate.policies.training_presets import AdamWCosinePreset
 from lerobot_mate.text_encoder import DEFAULT_TEXT_ENCODER
 
 OBS_TRACKS = "observation.tracks"
@@ -92,7 +91,7 @@ class TrackTransformerConfig:
 
 @PreTrainedConfig.register_subclass("mate_track")
 @dataclass
-class MATETrackConfig(PreTrainedConfig):
+class MATETrackConfig(AdamWCosinePreset, PreTrainedConfig):
     """Trajectory model of MATE: predicts the image tracks of N query points over the next T steps.
 
     Trained on action-free videos labelled with point tracks (``scripts/annotate_tracks.py``). The
@@ -156,21 +155,6 @@ class MATETrackConfig(PreTrainedConfig):
             raise ValueError(f"`num_track_points` must be >= 1, got {self.num_track_points}.")
         if not 0.0 <= self.mask_ratio < 1.0:
             raise ValueError(f"`mask_ratio` must be in [0, 1), got {self.mask_ratio}.")
-
-    def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(
-            lr=self.optimizer_lr,
-            weight_decay=self.optimizer_weight_decay,
-            grad_clip_norm=self.optimizer_grad_clip_norm,
-        )
-
-    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
-        return CosineDecayWithWarmupSchedulerConfig(
-            num_warmup_steps=self.scheduler_warmup_steps,
-            num_decay_steps=self.scheduler_decay_steps,
-            peak_lr=self.optimizer_lr,
-            decay_lr=self.optimizer_lr * 0.01,
-        )
 
     def validate_features(self) -> None:
         """Every camera needs its track features, at the configured image size; records the cameras."""

@@ -155,33 +155,46 @@ class TrackTransformer(nn.Module):
     ) -> tuple[Tensor, Tensor, Tensor]:
         """images (B, 3, H, W) in [0, 1], queries (B, N, 2), text (B, D_text) ->
         tracks (B, T, N, 2), patches (B, P, 3 * p^2) in [-1, 1] space, patch mask (B, P)."""
-        cfg = self.cfg
-        b, n, _ = queries.shape
-        img = self.patch_embed(images * 2 - 1).flatten(2).transpose(1, 2)  # (B, P, d)
-        mask = torch.rand(img.shape[:2], device=img.device) < mask_ratio
-        img = torch.where(mask.unsqueeze(-1), self.mask_token.to(img.dtype), img) + self.image_pos
-
-        steps = queries.reshape(b * n, 2, 1).expand(-1, -1, cfg.num_track_ts)  # (B*N, 2, T)
-        trk = self.track_embed(steps).view(b, n, cfg.dim, self.num_time_tokens).permute(0, 3, 1, 2)
-        trk = (trk + self.track_time_pos).reshape(b, self.num_time_tokens * n, cfg.dim)  # time-major
-
-        txt = self.text_proj(text.to(img.dtype)).unsqueeze(1)  # (B, 1, d)
-        hidden = self.transformer(torch.cat([trk, img, txt], dim=1))
-
-        num_track_tokens = self.num_time_tokens * n
-        offsets = self.track_head(hidden[:, :num_track_tokens])  # (B, T/tp * N, 2 * tp)
-        offsets = rearrange(offsets, "b (s n) (p c) -> b (s p) n c", n=n, c=2)
-        # Predict displacements from the query: the current position is known, the motion is learned.
-        tracks = queries.unsqueeze(1) + offsets
-        patches = self.image_head(hidden[:, num_track_tokens : num_track_tokens + cfg.num_image_tokens])
-        return tracks, patches, mask
+        hidden, mask = self._encode(images, queries, text, mask_ratio)
+        num_track_tokens = self.num_time_tokens * queries.shape[1]
+        patches = self.image_head(hidden[:, num_track_tokens : num_track_tokens + self.cfg.num_image_tokens])
+        return self._tracks(hidden, queries), patches, mask
 
     def predict(self, images: Tensor, queries: Tensor, text: Tensor) -> Tensor:
-        """Inference: resize frames to ``image_size`` if needed, no masking; (B, T, N, 2)."""
+        """Inference: resize frames to ``image_size`` if needed, no masking and no patch reconstruction
+        (the policy reads only the tracks); (B, T, N, 2)."""
         size = self.cfg.image_size
         if images.shape[-2:] != (size, size):
             images = F.interpolate(images, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
-        return self.forward(images, queries, text)[0]
+        return self._tracks(self._encode(images, queries, text, mask_ratio=0.0)[0], queries)
+
+    def _encode(self, images: Tensor, queries: Tensor, text: Tensor, mask_ratio: float) -> tuple[Tensor, Tensor]:
+        """Transformer output over [track | image patches | text] (B, L, d) and the patch mask (B, P)."""
+        cfg = self.cfg
+        b, n, _ = queries.shape
+        img = self.patch_embed(images * 2 - 1).flatten(2).transpose(1, 2)  # (B, P, d)
+        if mask_ratio > 0:
+            mask = torch.rand(img.shape[:2], device=img.device) < mask_ratio
+            img = torch.where(mask.unsqueeze(-1), self.mask_token.to(img.dtype), img)
+        else:  # inference: no random draw, so predictions leave the global RNG stream alone
+            mask = torch.zeros(img.shape[:2], dtype=torch.bool, device=img.device)
+        img = img + self.image_pos
+
+        # The conv over a query replicated over T steps equals one linear map with the kernel summed over
+        # its steps, and every time token of a point gets that same embedding before its position code.
+        point = F.linear(queries, self.track_embed.weight.sum(-1), self.track_embed.bias)  # (B, N, d)
+        trk = (point.unsqueeze(1) + self.track_time_pos).reshape(b, self.num_time_tokens * n, cfg.dim)  # time-major
+
+        txt = self.text_proj(text.to(img.dtype)).unsqueeze(1)  # (B, 1, d)
+        return self.transformer(torch.cat([trk, img, txt], dim=1)), mask
+
+    def _tracks(self, hidden: Tensor, queries: Tensor) -> Tensor:
+        """Track tokens of ``hidden`` -> (B, T, N, 2) image positions."""
+        n = queries.shape[1]
+        offsets = self.track_head(hidden[:, : self.num_time_tokens * n])  # (B, T/tp * N, 2 * tp)
+        offsets = rearrange(offsets, "b (s n) (p c) -> b (s p) n c", n=n, c=2)
+        # Predict displacements from the query: the current position is known, the motion is learned.
+        return queries.unsqueeze(1) + offsets
 
 
 def sample_visible_points(tracks: Tensor, vis: Tensor, num_points: int) -> tuple[Tensor, Tensor]:
