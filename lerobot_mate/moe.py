@@ -67,7 +67,7 @@ from torch import nn
 ROUTERS = ("dense", "linear", "cosine")
 # Bounds of the temperature tau (§4.3); 1 / TAU_MIN = 100 is Tutel's cap on the cosine logit scale.
 TAU_MIN, TAU_MAX = 0.01, 100.0
-# Hidden activations per chunk of the fused expert FFN (8 MiB in float32, small enough to stay in cache).
+# Hidden activations per chunk of the fused expert FFN on a CPU (8 MiB in float32, small enough to stay in cache).
 CHUNK_ELEMENTS = 1 << 21
 
 
@@ -176,12 +176,13 @@ def normalized_entropy(counts: list[int]) -> float:
 
 def feed_forward(dim: int, hidden: int, dropout: float) -> nn.Sequential:
     """ATM's FFN: Linear -> GELU -> Dropout -> Linear -> Dropout."""
-    return nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(hidden, dim), nn.Dropout(dropout))
+    layers = [nn.Linear(dim, hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(hidden, dim), nn.Dropout(dropout)]
+    return nn.Sequential(*layers)
 
 
 def _softmax_rows(x: torch.Tensor) -> torch.Tensor:
-    """Softmax over the short last axis of x (S, n): the same as ``x.softmax(-1)``, several times faster on CPU
-    as a softmax over dim 0 of the transposed view (PyTorch's kernel vectorises across the other axis then)."""
+    """``x.softmax(-1)`` for x (S, n) with a short last axis, computed on the transposed view: PyTorch's CPU
+    kernel is several times faster along dim 0 of (n, S), where it vectorises across the S rows."""
     return x.t().softmax(dim=0).t()
 
 
@@ -215,15 +216,15 @@ class _ExpertFFNDispatch(torch.autograd.Function):
     @staticmethod
     def forward(ctx, s, token, gate, w1, b1, w2, b2, counts: list[int], dropout: float, chunk_rows: int):
         # s (S, d/h); token, gate (A,); w1 (E, H, d/h), b1 (E, H), w2 (E, d/h, H), b2 (E, d/h)
-        rows, H = min(chunk_rows, max(counts)), w1.shape[1]
-        x, hidden, weighted = s.new_empty(rows, s.shape[1]), s.new_empty(rows, H), s.new_empty(rows, s.shape[1])
+        buffer_rows, d_s, H = min(chunk_rows, max(counts)), s.shape[1], w1.shape[1]
+        x, hidden, weighted = s.new_empty(buffer_rows, d_s), s.new_empty(buffer_rows, H), s.new_empty(buffer_rows, d_s)
         keep = torch.empty(token.shape[0], H, dtype=torch.bool, device=s.device) if dropout > 0 else None
-        expert_out = s.new_empty(token.shape[0], s.shape[1])  # (A, d/h) FFN_e(s_j), kept for dL/dG
+        expert_out = s.new_empty(token.shape[0], d_s)  # (A, d/h) FFN_e(s_j), kept for dL/dG
         y = torch.zeros_like(s)
         for e, a, b in _chunks(counts, chunk_rows):
             n = b - a
             torch.index_select(s, 0, token[a:b], out=x[:n])
-            act = F.gelu(torch.addmm(b1[e], x[:n], w1[e].t(), out=hidden[:n]))  # (n, H)
+            act = torch.ops.aten.gelu_(torch.addmm(b1[e], x[:n], w1[e].t(), out=hidden[:n]))  # (n, H)
             if keep is not None:
                 keep[a:b] = torch.rand_like(act) >= dropout
                 act.mul_(keep[a:b]).div_(1 - dropout)
@@ -236,9 +237,9 @@ class _ExpertFFNDispatch(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_y):
         s, token, gate, w1, b1, w2, expert_out, keep = ctx.saved_tensors
-        rows, H = min(ctx.chunk_rows, max(ctx.counts)), w1.shape[1]
-        x, grad_out = s.new_empty(rows, s.shape[1]), s.new_empty(rows, s.shape[1])
-        hidden, act, grad_act = s.new_empty(rows, H), s.new_empty(rows, H), s.new_empty(rows, H)
+        buffer_rows, d_s, H = min(ctx.chunk_rows, max(ctx.counts)), s.shape[1], w1.shape[1]
+        x, grad_out = s.new_empty(buffer_rows, d_s), s.new_empty(buffer_rows, d_s)
+        hidden, act, grad_act = (s.new_empty(buffer_rows, H) for _ in range(3))
         grad_s, grad_gate = torch.zeros_like(s), torch.empty_like(gate)
         grad_w1, grad_b1, grad_w2 = torch.zeros_like(w1), torch.zeros_like(b1), torch.zeros_like(w2)
         grad_b2 = w2.new_zeros(w2.shape[:2])
@@ -256,6 +257,7 @@ class _ExpertFFNDispatch(torch.autograd.Function):
                 grad_act[:n].mul_(keep[a:b]).div_(1 - ctx.dropout)
             grad_w2[e].addmm_(g.t(), act[:n])
             grad_b2[e] += g.sum(0)
+            # the act and x buffers are free again once they have served grad_w2 and grad_w1
             grad_hidden = torch.ops.aten.gelu_backward.grad_input(grad_act[:n], hidden[:n], grad_input=act[:n])
             grad_w1[e].addmm_(grad_hidden.t(), x[:n])
             grad_b1[e] += grad_hidden.sum(0)
@@ -367,10 +369,15 @@ class MoEFFN(nn.Module):
             admitted = torch.cat([order[st : st + n] for st, n in zip(starts, processed_counts)])
         token = admitted % S  # (A,) the sub-token of each admitted assignment
         gate = weights.t().reshape(-1).index_select(0, admitted)  # (A,) its weight G_jk
-        chunk_rows = max(1, CHUNK_ELEMENTS // self.expert_w1.shape[1])
+        # chunks sized for a CPU's cache; an accelerator takes each expert's rows in one piece
+        on_cpu = s.device.type == "cpu"
+        chunk_rows = max(1, CHUNK_ELEMENTS // self.expert_w1.shape[1] if on_cpu else max(processed_counts))
         dropout = self.config.dropout if self.training else 0.0
-        y = _ExpertFFNDispatch.apply(s, token, gate, self.expert_w1, self.expert_b1, self.expert_w2,
-                                     self.expert_b2, processed_counts, dropout, chunk_rows)  # (S, d/h)
+        dtype = self.expert_w1.dtype
+        with torch.autocast(s.device.type, enabled=False):  # the fused op writes into buffers of one dtype
+            y = _ExpertFFNDispatch.apply(s.to(dtype), token, gate.to(dtype), self.expert_w1, self.expert_b1,
+                                         self.expert_w2, self.expert_b2, processed_counts, dropout,
+                                         chunk_rows)  # (S, d/h)
         kept = torch.zeros(S * k, dtype=torch.bool, device=s.device)
         kept[admitted] = True
         return y, kept.view(k, S).t(), route_counts, processed_counts, capacity

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -99,6 +100,7 @@ def main() -> None:
 
     times = {name: ([], []) for name in pairs}
     names = list(pairs)
+    load_before = os.getloadavg()[0]
     for r in range(args.warmup + args.repeats):
         for i in range(len(names)):
             name = names[(i + r) % len(names)]  # rotate the order every repeat
@@ -122,9 +124,11 @@ def main() -> None:
                 ratio=statistics.median(m / d for m, d in zip(moe_t, dense_t)),
             )
         )
+    load = (load_before, os.getloadavg()[0])
     header = f"{'variant':<15}{'MMAC/token':>11}{'dense H':>9}{'moe ms':>9}{'dense ms':>10}{'ratio':>7}"
     print(f"x = ({args.batch}, {args.tokens}, {args.dim}), {args.threads} threads, torch {torch.__version__}, "
-          f"median of {args.repeats} fwd+bwd after {args.warmup} warm-up")
+          f"median of {args.repeats} fwd+bwd after {args.warmup} warm-up, 1-min load average "
+          f"{load[0]:.1f} -> {load[1]:.1f} on {os.cpu_count()} CPUs")
     print(header)
     for row in rows:
         print(f"{row['variant']:<15}{row['active_mmacs_per_token']:>11.3f}{row['matched_dense_hidden']:>9}"
@@ -134,7 +138,7 @@ def main() -> None:
     args.out.write_text(json.dumps(dict(
         shape=[args.batch, args.tokens, args.dim], threads=args.threads, repeats=args.repeats,
         warmup=args.warmup, torch=torch.__version__, machine=platform.processor() or platform.machine(),
-        rows=rows, mate_ratio=mate_ratio), indent=2) + "\n")
+        cpus=os.cpu_count(), load_average=load, rows=rows, mate_ratio=mate_ratio), indent=2) + "\n")
     print(f"mate_moe/dense_ffn fwd+bwd ratio: {mate_ratio:.3f}")
 
 

@@ -1,6 +1,6 @@
 """Return rate of the scripted table-tennis expert over seeded serves.
 
-    python scripts/eval_pingpong_expert.py --n_serves 100 --seed 0 --output outputs/pingpong_expert.json
+python scripts/eval_pingpong_expert.py --n_serves 100 --seed 0 --output outputs/pingpong_expert.json
 """
 
 import argparse
@@ -14,7 +14,9 @@ from lerobot_mate.envs.pingpong.serve import ServeDistribution
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--n_serves", type=int, default=100, help="serves to play")
     parser.add_argument("--seed", type=int, default=0, help="serves use seeds seed, seed + 1, ...")
     parser.add_argument("--spin_limit", type=float, default=None, help="serve spin range per axis (rad/s)")
@@ -26,7 +28,10 @@ def main() -> None:
     outcomes = evaluate_expert(n_serves=args.n_serves, seed=args.seed, env_kwargs=env_kwargs)
     returned = sum(outcome.returned for outcome in outcomes)
     rate = returned / len(outcomes)
-    print(f"return rate {rate:.1%} ({returned}/{len(outcomes)} serves, seeds {args.seed}-{args.seed + args.n_serves - 1})")
+    print(
+        f"return rate {rate:.1%} ({returned}/{len(outcomes)} serves, "
+        f"seeds {args.seed}-{args.seed + args.n_serves - 1})"
+    )
     missed = [outcome.seed for outcome in outcomes if not outcome.returned]
     if missed:
         print(f"not returned: seeds {missed}")

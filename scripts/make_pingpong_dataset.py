@@ -21,7 +21,9 @@ from lerobot_mate.recording import record_expert_datasets  # noqa: E402
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--root", default="data", help="folder that receives <name>_demos and <name>_videos")
     parser.add_argument("--name", default="pingpong", help="dataset name prefix")
     parser.add_argument("--n_demos", type=int, default=10, help="action-labelled returns")

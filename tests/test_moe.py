@@ -89,6 +89,7 @@ def test_exactly_k_distinct_experts_per_sub_token(top_k):
     assert (index.sort(-1).values.diff(dim=-1) > 0).all()  # k distinct experts
 
 
+@pytest.mark.filterwarnings("error")
 @pytest.mark.parametrize("sub_tokens", [1, 4])
 def test_matches_reference_equations(sub_tokens):
     m = make(False, sub_tokens=sub_tokens, cosine_projection_dim=None)
@@ -228,21 +229,32 @@ def test_expert_without_assignments_backward():
         assert torch.isfinite(p.grad).all() and p.grad[3].abs().max() == 0 and p.grad[:3].abs().sum() > 0
 
 
+@pytest.mark.filterwarnings("error")  # e.g. a chunk buffer resized because it was reused wrongly
 @pytest.mark.parametrize("dropout", [0.0, 0.4])
-def test_grouped_expert_ffn_gradcheck(monkeypatch, dropout):
-    """The fused expert op's hand-written backward, with chunks smaller than an expert's rows."""
-    monkeypatch.setattr(moe, "CHUNK_ELEMENTS", 10)  # 2 rows of hidden width 5 per chunk
-    dt = torch.double
+def test_fused_expert_op_gradcheck(dropout):
+    """The fused dispatch's hand-written backward, with chunks smaller than an expert's rows."""
     gen = torch.Generator().manual_seed(0)
-    E, d, H, counts = 3, 3, 5, [3, 0, 2]
-    args = [torch.randn(*shape, dtype=dt, generator=gen, requires_grad=True)
-            for shape in [(sum(counts), d), (E, H, d), (E, H), (E, d, H), (E, d)]]
+    S, d, H, E, k = 5, 3, 4, 3, 2
+    expert = torch.stack([torch.randperm(E, generator=gen)[:k] for _ in range(S)])  # (S, k)
+    flat = expert.t().reshape(-1)
+    token = torch.argsort(flat, stable=True) % S
+    counts = torch.bincount(flat, minlength=E).tolist()
+    tensors = [torch.randn(*shape, dtype=torch.double, generator=gen, requires_grad=True)
+               for shape in [(S, d), (S * k,), (E, H, d), (E, H), (E, d, H), (E, d)]]
 
-    def fn(*tensors):
+    def fn(s, gate, *weights):
         torch.manual_seed(3)  # the same dropout mask at every evaluation
-        return moe._GroupedExpertFFN.apply(*tensors, counts, dropout, moe.CHUNK_ELEMENTS // H)
+        return moe._ExpertFFNDispatch.apply(s, token, gate, *weights, counts, dropout, 2)
 
-    assert torch.autograd.gradcheck(fn, args)
+    assert torch.autograd.gradcheck(fn, tensors)
+
+
+def test_runs_under_autocast():
+    m = make(True)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = m(inputs())
+    (out.float().sum() + m.last_routing.aux_loss).backward()
+    assert m.expert_w1.grad.dtype == torch.float32 and torch.isfinite(m.expert_w1.grad).all()
 
 
 def test_normalized_entropy():

@@ -1,16 +1,19 @@
 """Table-tennis env: ITTF physics, gymnasium/LeRobot API, serves, the scripted expert, bad input."""
 
+import functools
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.envs.factory import make_env, make_env_pre_post_processors
 from lerobot.envs.utils import preprocess_observation
 from lerobot.processor import PolicyProcessorPipeline
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 from lerobot.scripts.lerobot_eval import rollout
-from lerobot.utils.constants import OBS_IMAGES, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 from lerobot_mate.envs.pingpong import GYM_ID, PingPongEnv, PingPongEnvConfig
 from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
@@ -22,8 +25,10 @@ from lerobot_mate.envs.pingpong.calibration import (
     theoretical_drag_deceleration,
 )
 from lerobot_mate.envs.pingpong.expert import PingPongExpert, evaluate_expert
-from lerobot_mate.envs.pingpong.pingpong import TASK_DESCRIPTION, make_pingpong_env
+from lerobot_mate.envs.pingpong.pingpong import TASK, TASK_DESCRIPTION, make_pingpong_env
 from lerobot_mate.envs.pingpong.scene import PingPongScene
+from lerobot_mate.recording import load_ground_truth, record_expert_datasets
+
 
 @pytest.fixture(scope="module")
 def scene():
@@ -134,37 +139,39 @@ def test_registered_env_has_time_limit_and_task():
         env.close()
 
 
-def test_bad_actions_raise_or_clip():
+@pytest.fixture
+def served_env():
+    """A camera-less env right after a serve, and the robot's ready pose."""
     env = make_pingpong_env(obs_type="environment_state_agent_pos")
-    try:
-        env.reset(seed=0)
-        home = env.unwrapped.limits.home_position
-        with pytest.raises(ValueError, match="action must have shape"):
-            env.step(np.zeros(7))
-        with pytest.raises(ValueError, match="non-finite.*joint3"):
-            env.step(np.where(np.arange(8) == 4, np.nan, home))
-        beyond = home.copy()
-        beyond[1] = 5.0  # gantry_y is limited to +-0.8 m
-        for _ in range(60):
-            observation, *_ = env.step(beyond)
-        assert 0.7 < observation["agent_pos"][1] < 0.82
-    finally:
-        env.close()
+    env.reset(seed=0)
+    yield env, env.unwrapped.limits.home_position
+    env.close()
 
 
-def test_simulation_blow_up_ends_the_episode_as_a_failure():
-    env = make_pingpong_env(obs_type="environment_state_agent_pos")
-    try:
-        env.reset(seed=0)
-        home = env.unwrapped.limits.home_position
-        env.step(home)
-        env.unwrapped.scene.data.qacc_warmstart[:] = 1e30  # garbage solver state: MuJoCo flags bad accelerations
-        env.unwrapped.scene.data.qvel[:] = 1e30
-        _, reward, terminated, truncated, info = env.step(home)
-        assert terminated and not truncated and reward == 0.0
-        assert info["sim_unstable"] and not info["is_success"]
-    finally:
-        env.close()
+def test_bad_actions_raise_or_clip(served_env):
+    env, home = served_env
+    with pytest.raises(ValueError, match="action must have shape"):
+        env.step(np.zeros(7))
+    with pytest.raises(ValueError, match="non-finite.*joint3"):
+        env.step(np.where(np.arange(8) == 4, np.nan, home))
+    beyond = home.copy()
+    beyond[1] = 5.0  # gantry_y is limited to +-0.8 m
+    for _ in range(60):
+        observation, *_ = env.step(beyond)
+    assert 0.7 < observation["agent_pos"][1] < 0.82
+
+
+def test_simulation_blow_up_ends_the_episode_as_a_failure(served_env):
+    env, home = served_env
+    env.step(home)
+    data = env.unwrapped.scene.data
+    data.qacc_warmstart[:] = 1e30  # garbage solver state: MuJoCo flags bad accelerations
+    data.qvel[:] = 1e30
+    _, reward, terminated, truncated, info = env.step(home)
+    assert terminated and not truncated and reward == 0.0
+    assert info["sim_unstable"] and not info["is_success"]
+    _, _, terminated, _, info = env.step(home)  # stepping on without a reset keeps reporting the failure
+    assert terminated and info["sim_unstable"]
 
 
 def test_expert_returns_at_least_90_percent_of_30_serves():
@@ -176,7 +183,7 @@ def test_expert_returns_at_least_90_percent_of_30_serves():
 
 
 class _ExpertPolicy(torch.nn.Module):
-    """Plays the scripted expert in each sub-env of a LeRobot vector env (a real policy, for eval plumbing)."""
+    """Plays the scripted expert in each sub-env of a LeRobot vector env (a real policy, to test eval)."""
 
     def __init__(self, vector_env):
         super().__init__()
@@ -194,7 +201,11 @@ class _ExpertPolicy(torch.nn.Module):
 
 def test_lerobot_eval_rollout_counts_returns():
     config = PingPongEnvConfig(observation_width=32, observation_height=32)
-    assert config.features_map == {"action": "action", "agent_pos": OBS_STATE, "pixels/front": f"{OBS_IMAGES}.front"}
+    assert config.features_map == {
+        "action": "action",
+        "agent_pos": OBS_STATE,
+        "pixels/front": f"{OBS_IMAGES}.front",
+    }
     vector_env = make_env(config, n_envs=2)["pingpong"][0]
     try:
         observation, _ = vector_env.reset(seed=[0, 1])
@@ -214,3 +225,28 @@ def test_lerobot_eval_rollout_counts_returns():
     up_to_done = torch.arange(data["success"].shape[1])[None] <= first_done[:, None]
     returned = (data["success"] & up_to_done).any(dim=1).tolist()
     assert returned == [outcome.returned for outcome in evaluate_expert(n_serves=2, seed=0)]
+
+
+def test_recorded_dataset_has_returns_and_ground_truth_tracks(tmp_path):
+    make_env = functools.partial(make_pingpong_env, observation_width=32, observation_height=32)
+    datasets = record_expert_datasets(
+        make_env=make_env,
+        make_expert=PingPongExpert,
+        tasks=[TASK],
+        root=tmp_path,
+        name="pingpong",
+        n_demos=1,
+        n_videos=1,
+        action_noise=0.003,
+        fps=100,
+        robot_type="z1_gantry",
+    )
+    demos = LeRobotDataset("local/pingpong_demos", root=tmp_path / "pingpong_demos", video_backend="pyav")
+    assert demos.meta.total_episodes == 1 and demos.meta.fps == 100
+    assert demos.meta.features[ACTION]["shape"] == (8,)
+    assert demos[0]["task"] == TASK_DESCRIPTION
+    assert ACTION not in datasets["videos"].meta.features
+    tracks = load_ground_truth(tmp_path / "pingpong_demos", 0)
+    xy, visible = tracks["front"]
+    assert xy.shape == (demos.meta.total_frames, 6, 2) and visible.shape == (demos.meta.total_frames, 6)
+    assert visible[:, 0].mean() > 0.5  # the ball is in view most of the time

@@ -1,4 +1,4 @@
-"""Z1-on-gantry robot: one source of limits, the sim backend's round trip, clamping, the sdk backend's error."""
+"""Z1-on-gantry robot: one source of limits, the sim round trip, clamping, the sdk backend's error."""
 
 import importlib.util
 import time
@@ -24,7 +24,16 @@ def _robot(tmp_path, **overrides) -> Z1Gantry:
 
 def test_limits_come_from_the_robot_mjcf_shared_with_the_scene():
     limits = z1_gantry_limits()
-    assert limits.joint_names == ("gantry_x", "gantry_y", "joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
+    assert limits.joint_names == (
+        "gantry_x",
+        "gantry_y",
+        "joint1",
+        "joint2",
+        "joint3",
+        "joint4",
+        "joint5",
+        "joint6",
+    )
     # Z1 ranges, axes and speed limit as in Unitree's description (mujoco_menagerie unitree_z1).
     np.testing.assert_allclose(limits.lower[2:], [-2.61799, 0.0, -2.87979, -1.51844, -1.3439, -2.79253])
     np.testing.assert_allclose(limits.upper[2:], [2.61799, 2.96706, 0.0, 1.51844, 1.3439, 2.79253])
@@ -140,7 +149,9 @@ def test_config_rejects_bad_values(tmp_path):
         _robot(tmp_path, sim_cameras=["ceiling"]).connect()
 
 
-@pytest.mark.skipif(importlib.util.find_spec(SDK_MODULE) is not None, reason="Unitree's binding is installed here")
+@pytest.mark.skipif(
+    importlib.util.find_spec(SDK_MODULE) is not None, reason="Unitree's binding is installed here"
+)
 def test_sdk_backend_names_the_missing_binding(tmp_path):
     robot = _robot(tmp_path, backend="sdk", gantry_driver="my_gantry:Driver")
     with pytest.raises(ImportError, match=SDK_MODULE):

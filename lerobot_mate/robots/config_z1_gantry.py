@@ -57,4 +57,6 @@ class Z1GantryConfig(RobotConfig):
         if self.max_relative_target is not None and self.max_relative_target <= 0:
             raise ValueError(f"max_relative_target must be positive or None, got {self.max_relative_target}")
         if self.backend == "sim" and self.cameras:
-            raise ValueError("cameras are real cameras for the sdk backend; the sim backend renders sim_cameras")
+            raise ValueError(
+                "cameras are real cameras for the sdk backend; the sim backend renders sim_cameras"
+            )

@@ -24,7 +24,7 @@ class GantryDriver(abc.ABC):
 
     @abc.abstractmethod
     def command_positions(self, positions: np.ndarray, velocities: np.ndarray) -> None:
-        """Send set-points (m) with their velocities (m/s, for feed-forward); called at the arm's command rate."""
+        """Send set-points (m) and their velocities (m/s, for feed-forward), at the arm's command rate."""
 
     @abc.abstractmethod
     def disconnect(self) -> None:
@@ -35,7 +35,8 @@ def load_gantry_driver(dotted: str | None, kwargs: dict) -> GantryDriver:
     """Instantiate ``"package.module:ClassName"`` with ``kwargs``; ValueError naming the field if unusable."""
     if not dotted or ":" not in dotted:
         raise ValueError(
-            "gantry_driver must name a GantryDriver subclass as 'package.module:ClassName' for the sdk backend, "
+            "gantry_driver must name a GantryDriver subclass as 'package.module:ClassName' for the sdk "
+            "backend, "
             f"got {dotted!r}"
         )
     module_name, class_name = dotted.split(":", 1)

@@ -109,8 +109,12 @@ class Z1Gantry(Robot):
         missing = [key for key in self._joint_keys if key not in action]
         unknown = [key for key in action if key not in self._joint_keys]
         if missing or unknown:
-            raise ValueError(f"action must have exactly the keys {self._joint_keys}; missing {missing}, unknown {unknown}")
-        targets = self.limits.clamp_position(self.limits.validate([action[key] for key in self._joint_keys], "action"))
+            raise ValueError(
+                f"action must have exactly the keys {self._joint_keys}; missing {missing}, unknown {unknown}"
+            )
+        targets = self.limits.clamp_position(
+            self.limits.validate([action[key] for key in self._joint_keys], "action")
+        )
         if self.config.max_relative_target is not None:
             present = self._backend.read_positions()
             step = self.config.max_relative_target
@@ -161,7 +165,9 @@ class _SimulatedCell:
             behind = _MAX_CATCH_UP_SECONDS
         self.scene.step(int(behind / dt))
         if self.scene.is_unstable():
-            raise RuntimeError("z1_gantry sim diverged (MuJoCo reported bad accelerations); reconnect to reset it")
+            raise RuntimeError(
+                "z1_gantry sim diverged (MuJoCo reported bad accelerations); reconnect to reset it"
+            )
 
     def read_positions(self) -> np.ndarray:
         self._catch_up()
@@ -193,9 +199,10 @@ class _UnitreeArmOnGantry:
             import unitree_arm_interface
         except ImportError as error:
             raise ImportError(
-                f"The z1_gantry 'sdk' backend needs Unitree's Python binding '{SDK_MODULE}', which is not importable. "
-                "Build it for this Python from unitreerobotics/z1_sdk (examples_py/arm_python_interface.cpp; the "
-                "prebuilt lib/*.so only fits Python 3.8/3.10) and put its folder on PYTHONPATH, or use backend='sim'."
+                f"The z1_gantry 'sdk' backend needs Unitree's Python binding '{SDK_MODULE}', which is not "
+                "importable. Build it for this Python from unitreerobotics/z1_sdk "
+                "(examples_py/arm_python_interface.cpp; the prebuilt lib/*.so only fits Python 3.8/3.10) and "
+                "put its folder on PYTHONPATH, or use backend='sim'."
             ) from error
         self._sdk = unitree_arm_interface
         self.config = config

@@ -52,20 +52,24 @@ class Z1GantryLimits:
         try:
             vector = np.asarray(values, dtype=np.float64)
         except (TypeError, ValueError) as error:
-            raise ValueError(f"{field} must be {self.num_joints} numbers {self.joint_names}, got {values!r}") from error
+            raise ValueError(
+                f"{field} must be {self.num_joints} numbers {self.joint_names}, got {values!r}"
+            ) from error
         if vector.shape != (self.num_joints,):
             raise ValueError(
-                f"{field} must have shape ({self.num_joints},) for joints {self.joint_names}, got shape {vector.shape}"
+                f"{field} must have shape ({self.num_joints},) for joints {self.joint_names}, "
+                f"got shape {vector.shape}"
             )
         if not np.all(np.isfinite(vector)):
-            bad = [name for name, value in zip(self.joint_names, vector, strict=True) if not np.isfinite(value)]
+            bad = [
+                name for name, value in zip(self.joint_names, vector, strict=True) if not np.isfinite(value)
+            ]
             raise ValueError(f"{field} has non-finite values for joints {bad}: {vector.tolist()}")
         return vector
 
     def clamp_position(self, positions: np.ndarray) -> np.ndarray:
         """Positions clipped into the joint ranges."""
         return np.clip(positions, self.lower, self.upper)
-
 
 
 class SetpointRamp:
@@ -85,12 +89,12 @@ class SetpointRamp:
         self._speed = np.zeros_like(self.setpoint)
 
     def retarget(self, target: np.ndarray, period: float) -> None:
-        """Head for ``target`` (within the joint ranges), arriving after ``period`` seconds if the speed limits allow."""
+        """Head for ``target`` (in the joint ranges), to arrive in ``period`` s if the speed limits allow."""
         self.target = np.array(target, dtype=np.float64)
         self._speed = np.minimum(np.abs(self.target - self.setpoint) / period, self.limits.max_velocity)
 
     def step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Advance by ``dt`` seconds; returns the new set-points and their velocity (for velocity feed-forward)."""
+        """Advance by ``dt`` seconds; returns the new set-points and their velocity (for feed-forward)."""
         previous = self.setpoint
         max_step = self._speed * dt
         self.setpoint = previous + np.clip(self.target - previous, -max_step, max_step)
@@ -155,7 +159,9 @@ class Z1GantryKinematics:
             the arm near its ready pose while the rails take up the rest of the motion.
     """
 
-    def __init__(self, ik_damping: float = 0.02, ik_rotation_weight: float = 0.3, ik_posture_gain: float = 0.1):
+    def __init__(
+        self, ik_damping: float = 0.02, ik_rotation_weight: float = 0.3, ik_posture_gain: float = 0.1
+    ):
         self.model = robot_model()
         self.data = mujoco.MjData(self.model)
         self.limits = limits_from_model(self.model)
@@ -173,7 +179,9 @@ class Z1GantryKinematics:
         """World position of the paddle face centre and its unit normal, for joint ``positions``."""
         self.data.qpos[self._qpos_index] = positions
         mujoco.mj_kinematics(self.model, self.data)
-        return self.data.site_xpos[self._site_id].copy(), self.data.site_xmat[self._site_id].reshape(3, 3)[:, 0].copy()
+        return self.data.site_xpos[self._site_id].copy(), self.data.site_xmat[self._site_id].reshape(3, 3)[
+            :, 0
+        ].copy()
 
     def solve_ik(
         self,

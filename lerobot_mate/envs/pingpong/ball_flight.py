@@ -48,8 +48,8 @@ class SurfaceBounce:
     ball_radius: float
 
     def apply(self, velocity, spin, normal, surface_velocity=0.0):
-        """Outgoing ``(velocity, spin)`` for incoming ``velocity`` and ``spin`` ``(N, 3)`` on a surface with unit
-        ``normal`` ``(N, 3)`` or ``(3,)`` pointing towards the ball, moving at ``surface_velocity``."""
+        """Outgoing ``(velocity, spin)`` for incoming ``velocity`` and ``spin`` ``(N, 3)`` on a surface with
+        unit ``normal`` ``(N, 3)`` or ``(3,)`` pointing towards the ball, moving at ``surface_velocity``."""
         normal = np.broadcast_to(normal, np.shape(velocity))
         relative = velocity - surface_velocity
         normal_speed = np.sum(relative * normal, axis=-1, keepdims=True)
@@ -100,7 +100,7 @@ class BallFlightModel:
 
     @classmethod
     def identify(cls, scene: PingPongScene) -> BallFlightModel:
-        """Measure the coefficients by probing ``scene``, which is left in an arbitrary state (reset it after)."""
+        """Measure the coefficients by probing ``scene``, which is left in an arbitrary state (reset it)."""
         home = scene.limits.home_position
         table = scene.table
         radius = table.ball_radius
@@ -129,7 +129,9 @@ class BallFlightModel:
                 if started is not None and not touching:
                     break
             else:
-                raise RuntimeError(f"bounce probe on the {surface} never ended; check the MJCF contact parameters")
+                raise RuntimeError(
+                    f"bounce probe on the {surface} never ended; check the MJCF contact parameters"
+                )
             _, velocity_out, spin_out = scene.ball_state()
             normal_in = velocity @ normal
             slip_in = velocity - normal_in * normal
@@ -210,7 +212,7 @@ class BallFlightModel:
 
             on_table = contact_left > 0
             if np.any(on_table):
-                # Slide along the surface for the rest of the contact time, then fly (Euler) for the remainder.
+                # Slide along the surface for the rest of the contact time, then fly (Euler) for the rest.
                 sliding = np.minimum(contact_left[on_table], dt)[:, None]
                 flying = dt - sliding
                 v, a = velocity[on_table], acceleration[on_table]
@@ -221,10 +223,16 @@ class BallFlightModel:
 
             crossing_net = (np.sign(position[:, 0]) != np.sign(new_position[:, 0])) & np.isnan(net_clearance)
             if np.any(crossing_net):
-                fraction = position[crossing_net, 0] / (position[crossing_net, 0] - new_position[crossing_net, 0])
-                at_net = position[crossing_net] + fraction[:, None] * (new_position[crossing_net] - position[crossing_net])
+                fraction = position[crossing_net, 0] / (
+                    position[crossing_net, 0] - new_position[crossing_net, 0]
+                )
+                at_net = position[crossing_net] + fraction[:, None] * (
+                    new_position[crossing_net] - position[crossing_net]
+                )
                 clearance = at_net[:, 2] - table.ball_radius - table.net_top_height
-                net_clearance[crossing_net] = np.where(np.abs(at_net[:, 1]) > table.net_half_width, np.inf, clearance)
+                net_clearance[crossing_net] = np.where(
+                    np.abs(at_net[:, 1]) > table.net_half_width, np.inf, clearance
+                )
 
             if table_bounces:
                 landing = (
@@ -236,9 +244,15 @@ class BallFlightModel:
                     & (np.abs(new_position[:, 1]) <= table.half_width)
                 )
                 if np.any(landing):
-                    fraction = (position[landing, 2] - resting_height) / (position[landing, 2] - new_position[landing, 2])
-                    touch = position[landing] + fraction[:, None] * (new_position[landing] - position[landing])
-                    touch_velocity = velocity[landing] + fraction[:, None] * (new_velocity[landing] - velocity[landing])
+                    fraction = (position[landing, 2] - resting_height) / (
+                        position[landing, 2] - new_position[landing, 2]
+                    )
+                    touch = position[landing] + fraction[:, None] * (
+                        new_position[landing] - position[landing]
+                    )
+                    touch_velocity = velocity[landing] + fraction[:, None] * (
+                        new_velocity[landing] - velocity[landing]
+                    )
                     out_velocity, out_spin = bounce.apply(touch_velocity, spin[landing], up)
                     rest_of_step = ((1 - fraction) * dt)[:, None]  # spent sliding on the surface
                     touch[:, 2] = resting_height
@@ -261,4 +275,3 @@ class BallFlightModel:
             bounce_positions=bounce_positions,
             net_clearance=net_clearance,
         )
-

@@ -40,7 +40,7 @@ def drop_bounce_height(scene: PingPongScene, drop_height: float = 0.30) -> float
 
 
 def theoretical_drag_deceleration(scene: PingPongScene, speed: float = 10.0) -> float:
-    """rho C_d (pi r^2) v^2 / (2 m) with the scene's air density and ball, for C_d = :data:`DRAG_COEFFICIENT`."""
+    """rho C_d (pi r^2) v^2 / (2 m) for the scene's air and ball and C_d = :data:`DRAG_COEFFICIENT`."""
     radius = scene.table.ball_radius
     mass = scene.model.body("ball").mass[0]
     return float(0.5 * scene.model.opt.density * DRAG_COEFFICIENT * np.pi * radius**2 * speed**2 / mass)

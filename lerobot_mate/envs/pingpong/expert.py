@@ -30,14 +30,13 @@ from lerobot_mate.robots.z1_gantry_model import Z1GantryKinematics
 _PREDICTION_HORIZON = 1.3  # s: covers the rest of any serve's approach
 _RETURN_DT = 0.02  # s: step of the return-flight predictions (smooth flight, no bounce: < 1 mm error)
 _NEWTON_STEP = 1e-3  # m/s: finite-difference step on the outgoing velocity
-_IK_TOLERANCE = 6e-3  # IK residual (m, plus 0.3 x the normal error in rad) accepted as reached
 
 
 @dataclass(frozen=True)
 class StrokePlan:
-    """Joint targets of one stroke: hold ``start`` until ``hit_time - swing_time``, accelerate uniformly from rest
-    to reach ``contact`` at ``hit_time`` (so the swing's speed peaks at contact), then carry on at that speed
-    to ``finish`` over the follow-through.
+    """Joint targets of one stroke: hold ``start`` until ``hit_time - swing_time``, accelerate uniformly from
+    rest to reach ``contact`` at ``hit_time`` (so the swing's speed peaks at contact), then carry on at that
+    speed to ``finish`` over the follow-through.
 
     Starting from rest rather than with a jump in velocity keeps the drives' tracking transient out of the
     contact, so the paddle meets the ball at the planned speed.
@@ -79,6 +78,8 @@ class PingPongExpert:
         swing_time: duration (s) of the sweep into contact.
         follow_through_time: duration (s) of the sweep after contact.
         replan_interval: seconds between plans until the swing starts.
+        ik_tolerance: largest IK residual (m of position error plus 0.3 x the normal error in rad) accepted
+            as reaching a paddle pose; 6 mm keeps the return's landing error to a few centimetres.
     """
 
     def __init__(
@@ -92,6 +93,7 @@ class PingPongExpert:
         swing_time: float = 0.10,
         follow_through_time: float = 0.05,
         replan_interval: float = 0.1,
+        ik_tolerance: float = 6e-3,
     ):
         self.env = env.unwrapped
         self.flight_model: BallFlightModel = self.env.flight_model
@@ -101,14 +103,19 @@ class PingPongExpert:
             [*landing_target, self.flight_model.table.surface_height + self.flight_model.table.ball_radius]
         )
         if not 0 < landing_target[0] < self.flight_model.table.half_length:
-            raise ValueError(f"landing_target x must be on the opponent's half (0, {self.flight_model.table.half_length})")
-        self.return_flight_times = np.round(np.asarray(return_flight_times, dtype=np.float64) / _RETURN_DT) * _RETURN_DT
+            raise ValueError(
+                f"landing_target x must be on the opponent's half (0, {self.flight_model.table.half_length})"
+            )
+        self.return_flight_times = (
+            np.round(np.asarray(return_flight_times, dtype=np.float64) / _RETURN_DT) * _RETURN_DT
+        )
         self.min_return_net_clearance = min_return_net_clearance
         self.preferred_hit_x = preferred_hit_x
         self.max_hit_candidates = max_hit_candidates
         self.swing_time = swing_time
         self.follow_through_time = follow_through_time
         self.replan_interval = replan_interval
+        self.ik_tolerance = ik_tolerance
         self._serve = -1
         self._plan: StrokePlan | None = None
         self._last_plan_time = -np.inf
@@ -118,7 +125,10 @@ class PingPongExpert:
         now = env.scene.time
         if env.serve_count != self._serve:
             self._serve, self._plan, self._last_plan_time = env.serve_count, None, -np.inf
-        committed = self._plan is not None and now >= self._plan.hit_time - self.swing_time - self.replan_interval
+        # The last plan is kept once the next one would come after the swing has started.
+        committed = (
+            self._plan is not None and now >= self._plan.hit_time - self.swing_time - self.replan_interval
+        )
         if not env.paddle_hit and not committed and now - self._last_plan_time >= self.replan_interval - 1e-9:
             self._last_plan_time = now
             self._plan = self.plan(now) or self._plan
@@ -135,12 +145,16 @@ class PingPongExpert:
         bounced = self.env.own_half_bounces > 0
         earliest = self.swing_time + 2 * self.env.control_period
         after_bounce = flight.times > (0.0 if bounced else flight.bounce_times[0])
-        usable = after_bounce & (flight.times >= earliest) & self.env.hitting_zone.contains(flight.positions[:, 0])
+        usable = (
+            after_bounce & (flight.times >= earliest) & self.env.hitting_zone.contains(flight.positions[:, 0])
+        )
         candidates = np.flatnonzero(usable)
         if candidates.size == 0:
             return None
         # Try points spread along the usable stretch of the path, nearest the preferred plane first.
-        spread = candidates[np.unique(np.linspace(0, len(candidates) - 1, self.max_hit_candidates).round().astype(int))]
+        spread = candidates[
+            np.unique(np.linspace(0, len(candidates) - 1, self.max_hit_candidates).round().astype(int))
+        ]
         order = spread[np.argsort(np.abs(flight.positions[spread, 0, 0] - self.preferred_hit_x))]
         initial = self._plan.contact if self._plan is not None else self.env.scene.robot_positions()
         for index in order:
@@ -150,7 +164,12 @@ class PingPongExpert:
             if stroke is not None:
                 start, contact, finish = stroke
                 return StrokePlan(
-                    now + flight.times[index], start, contact, finish, self.swing_time, self.follow_through_time
+                    now + flight.times[index],
+                    start,
+                    contact,
+                    finish,
+                    self.swing_time,
+                    self.follow_through_time,
                 )
         return None
 
@@ -169,7 +188,7 @@ class PingPongExpert:
             # The previous solution is the natural start; the ready pose gets the arm out of a bad branch.
             for start in (initial, self.limits.home_position):
                 q, residual = self.kinematics.solve_ik(target, normal, start)
-                if residual <= _IK_TOLERANCE:
+                if residual <= self.ik_tolerance:
                     break
             else:
                 return None
@@ -177,7 +196,9 @@ class PingPongExpert:
             initial = poses[0]
         contact, start = poses
         # Follow through in joint space at the contact velocity 2 (contact - start) / swing_time.
-        finish = self.limits.clamp_position(contact + 2 * self.follow_through_time / self.swing_time * (contact - start))
+        finish = self.limits.clamp_position(
+            contact + 2 * self.follow_through_time / self.swing_time * (contact - start)
+        )
         return start, contact, finish
 
     def solve_return(self, ball_position, ball_velocity, ball_spin) -> tuple[np.ndarray, float] | None:
@@ -207,7 +228,9 @@ class PingPongExpert:
         best = min(feasible, key=lambda index: abs(strokes[index][1]))
         return strokes[best]
 
-    def _aim(self, ball_position, outgoing_spin, initial_velocity, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    def _aim(
+        self, ball_position, outgoing_spin, initial_velocity, iterations: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Outgoing velocities ``(K, 3)`` that land on the target after each candidate flight time, and
         their net clearances ``(K,)``, by Newton's method on the flight model (no table bounce), from
         ``initial_velocity`` or, if None, the drag-free ballistic solution."""
@@ -216,7 +239,9 @@ class PingPongExpert:
         n_times = len(flight_times)
         velocity = initial_velocity
         if velocity is None:  # p + v T + g T^2 / 2 = target
-            velocity = (self.landing_target - ball_position) / flight_times[:, None] - 0.5 * model.gravity * flight_times[:, None]
+            velocity = (self.landing_target - ball_position) / flight_times[
+                :, None
+            ] - 0.5 * model.gravity * flight_times[:, None]
         landing_index = np.round(flight_times / _RETURN_DT).astype(int)
         probes = np.concatenate([np.zeros((1, 3)), _NEWTON_STEP * np.eye(3)])  # base + one step per axis
         for _ in range(iterations):
@@ -229,7 +254,9 @@ class PingPongExpert:
                 dt=_RETURN_DT,
                 table_bounces=False,
             )
-            landed = flight.positions[np.repeat(landing_index, 4), np.arange(len(trial))].reshape(n_times, 4, 3)
+            landed = flight.positions[np.repeat(landing_index, 4), np.arange(len(trial))].reshape(
+                n_times, 4, 3
+            )
             error = landed[:, 0] - self.landing_target  # (K, 3)
             jacobian = (landed[:, 1:] - landed[:, :1]).transpose(0, 2, 1) / _NEWTON_STEP  # (K, 3, 3)
             velocity = velocity - np.linalg.solve(jacobian, error[..., None])[..., 0]
@@ -257,8 +284,10 @@ class PingPongExpert:
             normals = guess + parameters[:, :1] * tilt_a + parameters[:, 1:2] * tilt_b
             normals /= np.linalg.norm(normals, axis=1, keepdims=True)
             out, _ = bounce.apply(
-                np.broadcast_to(ball_velocity, normals.shape), np.broadcast_to(ball_spin, normals.shape),
-                normals, parameters[:, 2:] * normals,
+                np.broadcast_to(ball_velocity, normals.shape),
+                np.broadcast_to(ball_spin, normals.shape),
+                normals,
+                parameters[:, 2:] * normals,
             )
             return out, normals
 
@@ -300,7 +329,11 @@ def evaluate_expert(
             while not (terminated or truncated):
                 observation, _, terminated, truncated, info = env.step(expert(observation))
             x, y = info.get("landing_position", (np.nan, np.nan))
-            outcomes.append(ServeOutcome(serve_seed, bool(info["is_success"]), bool(info["paddle_hit"]), (float(x), float(y))))
+            outcomes.append(
+                ServeOutcome(
+                    serve_seed, bool(info["is_success"]), bool(info["paddle_hit"]), (float(x), float(y))
+                )
+            )
     finally:
         env.close()
     return outcomes

@@ -41,8 +41,8 @@ class PingPongEnv(gym.Env):
 
     Physics (MuJoCo, 0.5 ms steps): air drag with C_d = 0.5 (14 m/s^2 at 10 m/s), Magnus lift and spin
     decay on the ball; table restitution set so a 30 cm drop bounces to 23 cm; a paddle of normal
-    restitution ~0.83 that a 20 m/s ball cannot tunnel through. Only the paddle, table, net and floor touch
-    the ball; the robot collides with nothing.
+    restitution ~0.81-0.83 that a 20 m/s ball cannot tunnel through. Only the paddle, table, net and floor
+    touch the ball; the robot collides with nothing.
 
     ## Action Space
     `Box(lower, upper, (8,), float32)`: absolute joint position targets, reached by the drives at the end
@@ -51,7 +51,7 @@ class PingPongEnv(gym.Env):
 
     | Num | Action                          | Min     | Max    | Unit | Speed limit | MJCF joint |
     |-----|---------------------------------|---------|--------|------|-------------|------------|
-    | 0   | gantry fore-aft position        | -0.3    | 0.3    | m    | 2.0 m/s     | gantry_x   |
+    | 0   | gantry fore-aft position        | -0.35   | 0.35   | m    | 2.0 m/s     | gantry_x   |
     | 1   | gantry lateral position         | -0.8    | 0.8    | m    | 2.5 m/s     | gantry_y   |
     | 2   | Z1 base yaw                     | -2.618  | 2.618  | rad  | 3.14 rad/s  | joint1     |
     | 3   | Z1 shoulder pitch               | 0       | 2.967  | rad  | 3.14 rad/s  | joint2     |
@@ -66,11 +66,11 @@ class PingPongEnv(gym.Env):
     ## Observation Space
     A `Dict`, depending on `obs_type`:
 
-    | Key                             | Shape       | Type    | Meaning                                        |
-    |---------------------------------|-------------|---------|------------------------------------------------|
-    | `pixels` / `<camera>`           | (H, W, 3)   | uint8   | RGB image of each camera in `camera_names`     |
-    | `agent_pos`                     | (8,)        | float64 | measured joint positions, action order (m, rad)|
-    | `environment_state` (optional)  | (6,)        | float64 | ball position (m) and velocity (m/s), world    |
+    | Key                            | Shape     | Type    | Meaning                                         |
+    |--------------------------------|-----------|---------|-------------------------------------------------|
+    | `pixels` / `<camera>`          | (H, W, 3) | uint8   | RGB image of each camera in `camera_names`      |
+    | `agent_pos`                    | (8,)      | float64 | measured joint positions, action order (m, rad) |
+    | `environment_state` (optional) | (6,)      | float64 | ball position (m) and velocity (m/s), world     |
 
     `obs_type` is `"pixels_agent_pos"` (default), `"pixels_agent_pos_environment_state"` or
     `"environment_state_agent_pos"` (no rendering). Cameras: `front` (behind the robot, down the table)
@@ -80,11 +80,12 @@ class PingPongEnv(gym.Env):
     1 on the step the return lands on the opponent's half, else 0.
 
     ## Starting State
-    Robot at rest in its ready pose (gantry centred, paddle face towards the net 0.91 m up). The ball is
-    launched from the far side at reset; see :mod:`lerobot_mate.envs.pingpong.serve` for the ranges
-    (launch x 1.4-1.8 m, y +-0.5 m, z 0.9-1.1 m; velocity x -7..-4, y +-0.6, z 1.2-2.8 m/s; spin +-60
-    rad/s per axis) and the acceptance tests that make every serve legal and returnable. The same seed
-    gives the same serve.
+    Robot at rest in its ready pose (gantry centred, paddle face 0.86 m up, towards the net, tilted 30 deg
+    up). The ball is launched from the far side at reset; see :mod:`lerobot_mate.envs.pingpong.serve` for
+    the ranges (launch x 1.4-1.8 m, y +-0.5 m, z 0.9-1.1 m; velocity x -7..-4, y +-0.6, z 1.2-2.8 m/s; spin
+    +-60 rad/s per axis) and the acceptance tests that make every serve legal and returnable (it clears the
+    net by 2 cm, bounces once on the robot's half at x in [-1.30, -0.10] m, |y| <= 0.70 m, then spends at
+    least 30 ms in the robot's hitting zone). The same seed gives the same serve.
 
     ## Episode End
     Terminated with `info["is_success"] = True` when, after a paddle contact, the ball first lands on
@@ -134,10 +135,20 @@ class PingPongEnv(gym.Env):
             raise ValueError(f"obs_type must be one of {OBS_TYPES}, got {obs_type!r}")
         camera_names = tuple(camera_names)
         unknown = [name for name in (*camera_names, render_camera) if name not in CAMERA_NAMES]
-        if unknown or not 1 <= len(camera_names) <= len(CAMERA_NAMES) or len(set(camera_names)) != len(camera_names):
-            raise ValueError(f"camera_names must be one or two distinct names of {CAMERA_NAMES}, got {camera_names}")
-        for name, value in (("observation_width", observation_width), ("observation_height", observation_height),
-                            ("visualization_width", visualization_width), ("visualization_height", visualization_height)):
+        if (
+            unknown
+            or not 1 <= len(camera_names) <= len(CAMERA_NAMES)
+            or len(set(camera_names)) != len(camera_names)
+        ):
+            raise ValueError(
+                f"camera_names must be one or two distinct names of {CAMERA_NAMES}, got {camera_names}"
+            )
+        for name, value in (
+            ("observation_width", observation_width),
+            ("observation_height", observation_height),
+            ("visualization_width", visualization_width),
+            ("visualization_height", visualization_height),
+        ):
             if int(value) != value or value < 8:
                 raise ValueError(f"{name} must be an integer >= 8 pixels, got {value}")
         if render_mode != "rgb_array":
@@ -153,7 +164,10 @@ class PingPongEnv(gym.Env):
         self.obs_type = obs_type
         self.camera_names = camera_names
         self.observation_width, self.observation_height = int(observation_width), int(observation_height)
-        self.visualization_width, self.visualization_height = int(visualization_width), int(visualization_height)
+        self.visualization_width, self.visualization_height = (
+            int(visualization_width),
+            int(visualization_height),
+        )
         self.render_camera = render_camera
         self.render_mode = render_mode
         self.control_period = 1.0 / control_hz
@@ -170,7 +184,9 @@ class PingPongEnv(gym.Env):
         """Number of resets so far; lets a stateful controller (the scripted expert) notice a new serve."""
 
         self.action_space = spaces.Box(
-            low=self.limits.lower.astype(np.float32), high=self.limits.upper.astype(np.float32), dtype=np.float32
+            low=self.limits.lower.astype(np.float32),
+            high=self.limits.upper.astype(np.float32),
+            dtype=np.float32,
         )
         observation_spaces: dict[str, spaces.Space] = {}
         if "pixels" in obs_type:
@@ -212,7 +228,7 @@ class PingPongEnv(gym.Env):
         return self._observation(), float(success), success or failure, False, self._info(success)
 
     def _judge(self, events) -> tuple[bool, bool]:
-        """(success, failure) from the ball contacts of the last step, in order (the first decisive one counts)."""
+        """(success, failure) from the last step's ball contacts, in order (the first decisive one counts)."""
         for event in events:
             if event.surface == "floor":
                 return False, True
@@ -260,7 +276,9 @@ class PingPongEnv(gym.Env):
         """Image positions of the ball centre, the paddle face centre and 4 points on the paddle rim, per
         camera: ``{camera: (xy (6, 2) in [0, 1], visible (6,))}``; visible = inside the image and not hidden
         behind other geometry."""
-        return self.scene.ground_truth_points(self.camera_names, self.observation_width, self.observation_height)
+        return self.scene.ground_truth_points(
+            self.camera_names, self.observation_width, self.observation_height
+        )
 
 
 class ExposeTask(gym.Wrapper, RecordConstructorArgs):
@@ -340,8 +358,10 @@ class PingPongEnvConfig(EnvConfig):
         if self.obs_type not in OBS_TYPES:
             raise ValueError(f"obs_type must be one of {OBS_TYPES}, got {self.obs_type!r}")
         n_joints = z1_gantry_limits().num_joints
-        self.features = {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(n_joints,)),
-                         "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(n_joints,))}
+        self.features = {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(n_joints,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(n_joints,)),
+        }
         self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
         if "pixels" in self.obs_type:
             for camera in self.camera_names:
@@ -366,7 +386,7 @@ class PingPongEnvConfig(EnvConfig):
             "camera_names": tuple(self.camera_names),
             "observation_width": self.observation_width,
             "observation_height": self.observation_height,
-            "control_hz": float(self.fps),
+            "control_hz": self.fps,
             "magnus": self.magnus,
             "serve": ServeDistribution(spin_limit=self.spin_limit),
             "max_episode_steps": self.episode_length,

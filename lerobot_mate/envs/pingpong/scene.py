@@ -13,7 +13,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from lerobot_mate.robots.z1_gantry_model import PADDLE_FACE_SITE, ROBOT_XML_PATH, SetpointRamp, limits_from_model
+from lerobot_mate.robots.z1_gantry_model import (
+    PADDLE_FACE_SITE,
+    ROBOT_XML_PATH,
+    SetpointRamp,
+    limits_from_model,
+)
 
 SCENE_XML_PATH = Path(__file__).resolve().parent / "assets" / "pingpong.xml"
 CAMERA_NAMES = ("front", "side")
@@ -23,10 +28,16 @@ MAX_PHYSICS_TIMESTEP = 1e-3
 MAX_BALL_SPEED = 60.0
 """m/s; no serve or return comes near it, so a faster ball means the simulation blew up."""
 
-_INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL)
 GROUND_TRUTH_RIM_RADIUS = 0.07
 """m: the 4 tracked paddle points lie this far from the face centre (the rubber's radius is 7.5 cm)."""
-_OCCLUDING_GROUPS = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)  # rendered geoms; group 2 (net) is see-through
+
+_INSTABILITY_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+)
+# Geom groups that hide track points: the rendered scene (0) and robot (1); the net (2) is see-through.
+_OCCLUDING_GROUPS = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)
 _MAGNUS_COEFFICIENT_INDEX = 5  # geom_fluid = [interaction flag, blunt, slender, angular, Kutta, Magnus, ...]
 
 
@@ -55,7 +66,7 @@ def load_scene_model(physics_timestep: float = 0.0005) -> mujoco.MjModel:
     """Compile the cell (scene + robot MJCF) with the given physics time step (s, at most 1 ms)."""
     if not 0 < physics_timestep <= MAX_PHYSICS_TIMESTEP:
         raise ValueError(
-            f"physics_timestep must be in (0, {MAX_PHYSICS_TIMESTEP}] s so balls cannot skip through contacts, "
+            f"physics_timestep must be in (0, {MAX_PHYSICS_TIMESTEP}] s so balls cannot skip contacts, "
             f"got {physics_timestep}"
         )
     model = mujoco.MjModel.from_xml_string(
@@ -105,10 +116,11 @@ class PingPongScene:
         """m r^2 / I of the ball (1.5 for a thin shell)."""
         joints = [self.model.joint(name) for name in self.limits.joint_names]
         self._robot_qpos = np.array([int(j.qposadr[0]) for j in joints])
-        self._robot_dof = np.array([int(j.dofadr[0]) for j in joints])
         actuator_ids = {self.model.actuator(i).name: i for i in range(self.model.nu)}
         self._position_actuators = np.array([actuator_ids[name] for name in self.limits.joint_names])
-        self._velocity_actuators = np.array([actuator_ids[f"{name}_damping"] for name in self.limits.joint_names])
+        self._velocity_actuators = np.array(
+            [actuator_ids[f"{name}_damping"] for name in self.limits.joint_names]
+        )
         self._paddle_site = self.model.site(PADDLE_FACE_SITE).id
         self._paddle_body = int(self.model.site_bodyid[self._paddle_site])
         self._ray_geom = np.zeros(1, dtype=np.int32)
@@ -141,19 +153,20 @@ class PingPongScene:
     def robot_positions(self) -> np.ndarray:
         return self.data.qpos[self._robot_qpos].copy()
 
-    def robot_velocities(self) -> np.ndarray:
-        return self.data.qvel[self._robot_dof].copy()
-
     def ball_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Ball position (m), velocity (m/s) and spin (rad/s), all in the world frame."""
         position = self.data.qpos[self._ball_qpos : self._ball_qpos + 3].copy()
         velocity = self.data.qvel[self._ball_dof : self._ball_dof + 3].copy()
-        spin = self.data.xmat[self._ball_body].reshape(3, 3) @ self.data.qvel[self._ball_dof + 3 : self._ball_dof + 6]
+        spin = (
+            self.data.xmat[self._ball_body].reshape(3, 3)
+            @ self.data.qvel[self._ball_dof + 3 : self._ball_dof + 6]
+        )
         return position, velocity, spin
 
     def ball_acceleration(self) -> tuple[np.ndarray, np.ndarray]:
         """Linear (m/s^2) and angular (rad/s^2, body frame) acceleration of the ball at the current state."""
-        return self.data.qacc[self._ball_dof : self._ball_dof + 3].copy(), self.data.qacc[self._ball_dof + 3 : self._ball_dof + 6].copy()
+        acceleration = self.data.qacc[self._ball_dof : self._ball_dof + 6].copy()
+        return acceleration[:3], acceleration[3:]
 
     def ball_contacts(self) -> set[str]:
         """Surfaces the ball touches now."""
@@ -234,9 +247,11 @@ class PingPongScene:
         renderer.update_scene(self.data, camera=camera)
         return renderer.render()
 
-    def project(self, camera: str, points: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-        """Normalised image coordinates (x / width, y / height) of world ``points`` ``(M, 3)`` and whether each
-        is in front of the camera and inside the image (occlusion is not tested)."""
+    def project(
+        self, camera: str, points: np.ndarray, width: int, height: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised image coordinates (x / width, y / height) of world ``points`` ``(M, 3)`` and whether
+        each is in front of the camera and inside the image (occlusion is not tested)."""
         camera_id = self.model.camera(camera).id
         rotation = self.data.cam_xmat[camera_id].reshape(3, 3)
         in_camera = (points - self.data.cam_xpos[camera_id]) @ rotation  # (M, 3); the camera looks along -z
@@ -259,7 +274,9 @@ class PingPongScene:
         """
         face, _ = self.paddle_pose()
         axes = self.data.site_xmat[self._paddle_site].reshape(3, 3)
-        rim = [face + sign * GROUND_TRUTH_RIM_RADIUS * axes[:, axis] for axis in (1, 2) for sign in (1.0, -1.0)]
+        rim = [
+            face + sign * GROUND_TRUTH_RIM_RADIUS * axes[:, axis] for axis in (1, 2) for sign in (1.0, -1.0)
+        ]
         ball_position, _, _ = self.ball_state()
         points = np.stack([ball_position, face, *rim])
         owner = [self._ball_body] + [self._paddle_body] * 5

@@ -75,9 +75,13 @@ class ServeDistribution:
         for name in ("x_range", "y_range", "z_range", "vx_range", "vy_range", "vz_range", "bounce_x_range"):
             low, high = getattr(self, name)
             if not low <= high:
-                raise ValueError(f"ServeDistribution.{name} must be (low, high) with low <= high, got {(low, high)}")
+                raise ValueError(
+                    f"ServeDistribution.{name} must be (low, high) with low <= high, got {(low, high)}"
+                )
         if self.x_range[0] <= 0:
-            raise ValueError(f"ServeDistribution.x_range must be on the launcher's side (x > 0), got {self.x_range}")
+            raise ValueError(
+                f"ServeDistribution.x_range must be on the launcher's side (x > 0), got {self.x_range}"
+            )
         if self.spin_limit < 0:
             raise ValueError(f"ServeDistribution.spin_limit must be >= 0, got {self.spin_limit}")
 
@@ -90,9 +94,14 @@ class Serve:
 
 
 def accepted_serves(
-    flight_model: BallFlightModel, distribution: ServeDistribution, zone: HittingZone, positions, velocities, spins
+    flight_model: BallFlightModel,
+    distribution: ServeDistribution,
+    zone: HittingZone,
+    positions,
+    velocities,
+    spins,
 ) -> np.ndarray:
-    """Mask of candidate launches (arrays ``(N, 3)``) that are legal and returnable (see the module docstring)."""
+    """Mask of the candidate launches (arrays ``(N, 3)``) that are legal and returnable (module docstring)."""
     flight = flight_model.predict(positions, velocities, spins, _PREDICTION_HORIZON)
     bounce = flight.bounce_positions
     legal = (
@@ -109,18 +118,27 @@ def accepted_serves(
 
 
 def sample_serve(
-    rng: np.random.Generator, flight_model: BallFlightModel, distribution: ServeDistribution, zone: HittingZone
+    rng: np.random.Generator,
+    flight_model: BallFlightModel,
+    distribution: ServeDistribution,
+    zone: HittingZone,
 ) -> Serve:
     """Draw launches from ``distribution`` until one is accepted (the first accepted of each batch)."""
     low = np.array([r[0] for r in (distribution.x_range, distribution.y_range, distribution.z_range)])
     high = np.array([r[1] for r in (distribution.x_range, distribution.y_range, distribution.z_range)])
-    velocity_low = np.array([r[0] for r in (distribution.vx_range, distribution.vy_range, distribution.vz_range)])
-    velocity_high = np.array([r[1] for r in (distribution.vx_range, distribution.vy_range, distribution.vz_range)])
+    velocity_low = np.array(
+        [r[0] for r in (distribution.vx_range, distribution.vy_range, distribution.vz_range)]
+    )
+    velocity_high = np.array(
+        [r[1] for r in (distribution.vx_range, distribution.vy_range, distribution.vz_range)]
+    )
     for _ in range(_MAX_DRAWS):
         positions = rng.uniform(low, high, size=(_CANDIDATES_PER_DRAW, 3))
         velocities = rng.uniform(velocity_low, velocity_high, size=(_CANDIDATES_PER_DRAW, 3))
         spins = rng.uniform(-distribution.spin_limit, distribution.spin_limit, size=(_CANDIDATES_PER_DRAW, 3))
-        accepted = np.flatnonzero(accepted_serves(flight_model, distribution, zone, positions, velocities, spins))
+        accepted = np.flatnonzero(
+            accepted_serves(flight_model, distribution, zone, positions, velocities, spins)
+        )
         if accepted.size:
             first = accepted[0]
             return Serve(positions[first], velocities[first], spins[first])

@@ -60,7 +60,7 @@ def measure_step_cost(n_steps: int = 500, seed: int = 0, **env_kwargs) -> StepCo
 
 def format_step_cost(cost: StepCost) -> str:
     return (
-        f"{cost.step_ms:.2f} ms per env step ({cost.physics_ms:.2f} ms physics, {cost.render_ms:.2f} ms rendering) "
+        f"{cost.step_ms:.2f} ms per env step ({cost.physics_ms:.2f} ms physics, "
+        f"{cost.render_ms:.2f} ms rendering) "
         f"over {cost.n_steps} steps"
     )
-

@@ -7,6 +7,7 @@ reads the action token and the raw predicted track coordinates (late fusion).
 
 import copy
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -53,6 +54,11 @@ class MATEPolicy(PreTrainedPolicy):
             if track_source is not None:
                 self.track_model.load_state_dict(track_source.model.state_dict())
             self.track_model.requires_grad_(False).eval()
+        # Compiled lazily at the first select_action, i.e. after from_pretrained has loaded the weights that
+        # freezing bakes in; training always runs the eager model (its batches change shape).
+        self._compiled_predict = None
+        if config.compile_track_model and self.track_model is not None:
+            self._compiled_predict = torch.compile(self.track_model.predict, dynamic=False, options={"freezing": True})
         # Saved with the weights, so a checkpoint knows its trajectory model is the trained one.
         self.register_buffer("track_model_loaded", torch.tensor(track_source is not None))
         # ATM queries the frozen model on its fixed double grid (method.md §1.5).
@@ -85,7 +91,8 @@ class MATEPolicy(PreTrainedPolicy):
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
 
     # ----- inference -------------------------------------------------------------------------------
-    @torch.no_grad()
+    # inference_mode rather than no_grad: no version counters or views tracked for the history tensors.
+    @torch.inference_mode()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """(B, action_dim) for the current observation; the policy is queried every ``n_action_steps``."""
         self.eval()
@@ -95,7 +102,7 @@ class MATEPolicy(PreTrainedPolicy):
             self._action_queue.extend(chunk.transpose(0, 1))
         return self._action_queue.popleft()
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """(B, chunk_size, action_dim) for the current observation, appended to the history window."""
         self.eval()
@@ -107,7 +114,7 @@ class MATEPolicy(PreTrainedPolicy):
         check_finite(batch)
         images = torch.stack([batch[key] for key in self.config.image_features], dim=1)  # (B, V, 3, S, S)
         text = batch.get(OBS_LANGUAGE_EMBEDDING)
-        tracks = self._predict_tracks(images, text) if self.track_model is not None else None
+        tracks = self._predict_tracks(images, text, self._compiled_predict) if self.track_model is not None else None
         spatial = self.model.encode_steps(images, text, tracks)  # (B, d_t)
         self._history.append((spatial, batch.get(OBS_STATE), tracks))
 
@@ -117,13 +124,14 @@ class MATEPolicy(PreTrainedPolicy):
         spatial = torch.stack([s for s, _, _ in steps], dim=1)
         state = torch.stack([s for _, s, _ in steps], dim=1) if steps[0][1] is not None else None
         tracks = torch.stack([t for _, _, t in steps], dim=1) if steps[0][2] is not None else None
-        return self.model.decode(spatial, state, tracks)[:, -1]
+        return self.model.decode(spatial, state, tracks, last_step_only=True)[:, -1]
 
-    def _predict_tracks(self, images: Tensor, text: Tensor) -> Tensor:
-        """(M, V, 3, S, S) frames -> (M, V, T, N, 2): one batched trajectory-model call for all cameras."""
+    def _predict_tracks(self, images: Tensor, text: Tensor, predict: Callable | None = None) -> Tensor:
+        """(M, V, 3, S, S) frames -> (M, V, T, N, 2): one batched trajectory-model call for all cameras, with
+        ``predict`` (default: the eager ``track_model.predict``)."""
         m, v = images.shape[:2]
         queries = self.track_queries.unsqueeze(0).expand(m * v, -1, -1)
-        tracks = self.track_model.predict(images.flatten(0, 1), queries, text.repeat_interleave(v, dim=0))
+        tracks = (predict or self.track_model.predict)(images.flatten(0, 1), queries, text.repeat_interleave(v, dim=0))
         return tracks.unflatten(0, (m, v))
 
     # ----- training --------------------------------------------------------------------------------
@@ -235,8 +243,11 @@ class MATEModel(nn.Module):
         self._spatial_routing = self.spatial.routing_summary()
         return self.spatial_out(hidden[:, 0])
 
-    def decode(self, spatial: Tensor, state: Tensor | None, tracks: Tensor | None) -> Tensor:
-        """spatial (B, H, d_t), state (B, H, D_s), tracks (B, H, V, T, N, 2) -> actions (B, H, C, A)."""
+    def decode(
+        self, spatial: Tensor, state: Tensor | None, tracks: Tensor | None, last_step_only: bool = False
+    ) -> Tensor:
+        """spatial (B, H, d_t), state (B, H, D_s), tracks (B, H, V, T, N, 2) -> actions (B, H, C, A), or
+        (B, 1, C, A) for the newest step only: inference reads no other, and the head is most of the cost."""
         b, h, dt = spatial.shape
         step_tokens = [self.action_cls.expand(b, h, -1, -1), spatial.unsqueeze(2)]
         if self.state_embed is not None:
@@ -246,8 +257,10 @@ class MATEModel(nn.Module):
         step = torch.arange(h, device=spatial.device).repeat_interleave(k)
         causal = step[:, None] >= step[None, :]  # block-causal: a step sees itself and the past
         hidden = self.temporal(tokens.flatten(1, 2), attn_mask=causal).view(b, h, k, dt)[:, :, 0]
+        if last_step_only:
+            hidden, tracks = hidden[:, -1:], tracks[:, -1:] if tracks is not None else None
         features = [hidden] if tracks is None else [hidden, tracks.flatten(2)]
-        return self.head(torch.cat(features, dim=-1)).view(b, h, self.chunk_size, self.action_dim)
+        return self.head(torch.cat(features, dim=-1)).view(b, hidden.shape[1], self.chunk_size, self.action_dim)
 
     def routing_summary(self) -> RoutingSummary:
         """Aux loss and balance of the MoE layers of both transformers from the last forward."""
