@@ -41,7 +41,7 @@ class Profile:
     policy_flags: tuple[str, ...] = ()
     act_flags: tuple[str, ...] = ()
     diffusion_flags: tuple[str, ...] = ()
-    tasks: tuple[str, ...] | None = None  # None = the suite's default tasks
+    tasks: dict[str, tuple[str, ...]] = field(default_factory=dict)  # suite -> tasks; default: the suite's
 
 
 def _flags(prefix: str, **values) -> tuple[str, ...]:
@@ -51,7 +51,7 @@ def _flags(prefix: str, **values) -> tuple[str, ...]:
 PROFILES = {
     "toy": Profile(
         name="toy", n_demos=2, n_videos=2, image_size=32, episode_length=10, eval_episodes=1,
-        track_steps=2, policy_steps=2, batch_size=4, tasks=("reach-v3",),
+        track_steps=2, policy_steps=2, batch_size=4, tasks={"metaworld": ("reach-v3",)},
         track_flags=_flags("track_transformer.", dim=32, depth=2, heads=2, dim_head=16, ffn_hidden_dim=64,
                            image_size=32, patch_size=8),
         policy_flags=_flags("", image_size=32, patch_size=8, n_obs_steps=2, spatial_depth=1, temporal_depth=1,
@@ -63,7 +63,7 @@ PROFILES = {
     ),
     "demo": Profile(
         name="demo", n_demos=5, n_videos=10, image_size=64, episode_length=150, eval_episodes=5,
-        track_steps=600, policy_steps=600, batch_size=16, tasks=("button-press-v3", "drawer-open-v3"),
+        track_steps=600, policy_steps=600, batch_size=16, tasks={"metaworld": ("button-press-v3", "drawer-open-v3")},
         track_flags=_flags("track_transformer.", dim=128, depth=4, heads=4, dim_head=32, ffn_hidden_dim=512,
                            image_size=64, patch_size=8),
         policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=4, spatial_depth=2, temporal_depth=2,
@@ -94,6 +94,7 @@ class Suite:
     tasks: tuple[str, ...]
     record: Callable[..., dict]  # record(root, name, tasks, profile) -> {"demos": ds, "videos": ds}
     env_flags: Callable[[str, Profile], list[str]]  # (task, profile) -> lerobot-eval --env.* flags
+    min_eval_episodes: int = 0  # the profile's eval_episodes, raised to this (except in the toy profile)
 
 
 def _record_metaworld(root: Path, name: str, tasks, profile: Profile) -> dict:
@@ -112,10 +113,34 @@ def _metaworld_env_flags(task: str, profile: Profile) -> list[str]:
             f"--env.episode_length={profile.episode_length}"]  # fmt: skip
 
 
+def _record_pingpong(root: Path, name: str, tasks, profile: Profile) -> dict:
+    from lerobot_mate.envs.pingpong.expert import PingPongExpert
+    from lerobot_mate.envs.pingpong.pingpong import make_pingpong_env
+    from lerobot_mate.recording import record_expert_datasets
+
+    size = profile.image_size
+    return record_expert_datasets(
+        make_env=partial(make_pingpong_env, observation_width=size, observation_height=size),
+        make_expert=PingPongExpert, tasks=tasks, root=root, name=name, n_demos=profile.n_demos,
+        n_videos=profile.n_videos, fps=100, robot_type="z1_gantry",
+        action_noise=0.003,  # table tennis tolerates little noise: the expert still returns ~100% of serves
+    )  # fmt: skip
+
+
+def _pingpong_env_flags(task: str, profile: Profile) -> list[str]:
+    size = profile.image_size
+    return ["--env.type=pingpong", f"--env.observation_width={size}", f"--env.observation_height={size}"]
+
+
 def _suites() -> dict[str, Suite]:
     from lerobot_mate.envs.mw_suite import FEW_DEMO_TASKS
+    from lerobot_mate.envs.pingpong.pingpong import TASK
 
-    return {"metaworld": Suite("metaworld", tuple(FEW_DEMO_TASKS), _record_metaworld, _metaworld_env_flags)}
+    return {
+        "metaworld": Suite("metaworld", tuple(FEW_DEMO_TASKS), _record_metaworld, _metaworld_env_flags),
+        # The paper's ping-pong figure is a return rate over 100 serves.
+        "pingpong": Suite("pingpong", (TASK,), _record_pingpong, _pingpong_env_flags, min_eval_episodes=100),
+    }
 
 
 @dataclass(frozen=True)
@@ -161,7 +186,7 @@ class Grid:
             self.log(f"[grid] {path.name}: done, skipped")
             return json.loads(path.read_text())
         suite, variant = _suites()[suite_name], VARIANTS[variant_name]
-        tasks = profile.tasks or suite.tasks
+        tasks = profile.tasks.get(suite.name, suite.tasks)
         started = time.perf_counter()
         demos, videos = self.datasets(suite, profile, tasks)
         track_dir, track_seconds, routing = None, 0.0, {}
@@ -173,12 +198,14 @@ class Grid:
         if track_dir is not None:
             flags.append(f"--policy.track_model_path={track_dir}")
         policy_dir, policy_seconds = self.train(variant.policy_type, demos, cell_dir / "train", profile.policy_steps, profile, seed, flags)
-        per_task = {task: self.evaluate(policy_dir, suite, task, profile, seed, cell_dir / "eval" / task) for task in tasks}
+        episodes = profile.eval_episodes if profile.name == "toy" else max(profile.eval_episodes, suite.min_eval_episodes)
+        per_task = {t: self.evaluate(policy_dir, suite, t, profile, seed, episodes, cell_dir / "eval" / t) for t in tasks}
         cell = {
             "suite": suite.name, "profile": asdict(profile), "variant": variant.name, "seed": seed,
             "policy_type": variant.policy_type, "track_preset": variant.track_preset,
             "track_steps": profile.track_steps if track_dir else 0, "policy_steps": profile.policy_steps,
-            "per_task_success": per_task, "success": float(np.mean(list(per_task.values()))),
+            "eval_episodes_per_task": episodes, "per_task_success": per_task,
+            "success": float(np.mean(list(per_task.values()))),
             "train_seconds": {"track_model": track_seconds, "policy": policy_seconds},
             "cell_seconds": time.perf_counter() - started, "routing": routing,
             "machine": machine(), "command": " ".join(sys.argv),
@@ -238,11 +265,11 @@ class Grid:
         timing.write_text(json.dumps({"seconds": seconds}))
         return checkpoint, seconds
 
-    def evaluate(self, policy_dir: Path, suite: Suite, task: str, profile: Profile, seed: int, out: Path) -> float:
+    def evaluate(self, policy_dir: Path, suite: Suite, task: str, profile: Profile, seed: int, episodes: int, out: Path) -> float:
         info = out / "eval_info.json"
         if not info.is_file():
             cmd = [str(BIN / "lerobot-eval"), f"--policy.path={policy_dir}", f"--output_dir={out}",
-                   f"--eval.n_episodes={profile.eval_episodes}", "--eval.batch_size=1", f"--seed={seed}",
+                   f"--eval.n_episodes={episodes}", "--eval.batch_size=1", f"--seed={seed}",
                    *suite.env_flags(task, profile)]  # fmt: skip
             if out.exists():  # an interrupted eval leaves a folder LeRobot would not overwrite
                 for stale in sorted(out.rglob("*"), reverse=True):

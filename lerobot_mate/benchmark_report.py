@@ -95,10 +95,11 @@ def render_report(cells: list[dict], figures_dir: Path | None = None) -> str:
         routing = _routing(cells, suite, profile)
         if routing:
             out += ["### Expert balance of the trajectory models (end of training)", "", *routing, ""]
-        pingpong = {v: _average(cells, suite, profile, v) for v in PAPER_PINGPONG}
-        if suite == "pingpong" and any(v is not None for v in pingpong.values()):
-            out += ["### Ping-pong return rate", "", "| variant | ours | paper (real robot) |", "|---|---|---|"]
-            out += [f"| {v} | {'-' if r is None else f'{r:.1f}'} | {PAPER_PINGPONG[v]:.0f} |" for v, r in pingpong.items()]
+        if suite == "pingpong":
+            rates = {v: _average(cells, suite, profile, v) for v in dict.fromkeys(TABLE1_ROWS + TABLE2_ROWS)}
+            out += ["### Ping-pong return rate", "", "| variant | ours (% of serves) | paper (real robot, 100 serves) |",
+                    "|---|---|---|"]  # fmt: skip
+            out += [f"| {v} | {r:.1f} | {PAPER_PINGPONG.get(v, '')} |" for v, r in rates.items() if r is not None]
             out.append("")
         out += ["### Machine and command", "", f"- machine: `{json.dumps(example['machine'])}`",
                 f"- command: `{example['command']}`", ""]  # fmt: skip

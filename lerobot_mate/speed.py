@@ -116,18 +116,22 @@ class InferenceVariant:
             self.policy._predict_tracks = self.track_watch.wrap(self.policy._predict_tracks)
 
     def step(self, observation: dict, record: bool) -> None:
-        """One control step as lerobot-eval makes it: pre-process, select_action, post-process."""
+        """One control step as lerobot-eval makes it: pre-process, select_action, post-process.
+
+        Besides wall time it records the CPU time of select_action (summed over threads): on a shared
+        machine that is what the call costs, while wall time also counts the waits for a free core."""
         self.track_watch.seconds = 0.0
         start = time.perf_counter()
         batch = self.preprocessor(observation)
-        selecting = time.perf_counter()
+        selecting, cpu_start = time.perf_counter(), time.process_time()
         action = self.policy.select_action(batch)
-        selected = time.perf_counter()
+        selected, cpu_end = time.perf_counter(), time.process_time()
         self.postprocessor(action)
         end = time.perf_counter()
         if record:
             for key, seconds in (("pipeline", end - start), ("select_action", selected - selecting),
-                                 ("preprocessor", selecting - start), ("track_model", self.track_watch.seconds)):
+                                 ("select_action_cpu", cpu_end - cpu_start), ("preprocessor", selecting - start),
+                                 ("track_model", self.track_watch.seconds)):
                 self.samples.setdefault(key, []).append(seconds)  # fmt: skip
 
 
@@ -146,12 +150,29 @@ def measure_latency(variants: list[InferenceVariant], calls: int, warmup: int) -
         results[v.name] = {
             "pipeline_ms": percentiles(s["pipeline"]),
             "select_action_ms": percentiles(s["select_action"]),
+            "select_action_cpu_ms": percentiles(s["select_action_cpu"]),
             "preprocessor_ms": percentiles(s["preprocessor"]),
             "track_model_ms": percentiles(s["track_model"]),
             "track_model_share": float(np.median(s["track_model"] / s["select_action"])),
             "calls": calls,
         }
     return results
+
+
+def profile_overrides(name: str) -> dict:
+    """Config overrides of the sizes of a ``lerobot_mate.benchmark`` profile ("paper": none, ATM's defaults),
+    the trajectory model's under ``track_transformer``, e.g. ``{"image_size": 64, "track_transformer": {...}}``."""
+    from lerobot_mate.benchmark import PROFILES
+
+    overrides: dict = {}
+    for flag in (*PROFILES[name].track_flags, *PROFILES[name].policy_flags):
+        key, value = flag.removeprefix("--policy.").split("=", 1)
+        *parents, leaf = key.split(".")
+        target = overrides
+        for parent in parents:
+            target = target.setdefault(parent, {})
+        target[leaf] = json.loads(value)
+    return overrides
 
 
 def percentiles(values_ms: np.ndarray) -> dict[str, float]:

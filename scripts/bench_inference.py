@@ -1,8 +1,9 @@
 """``select_action`` latency of the ``mate`` policy on CPU, for the project's env shapes and trajectory models.
 
-Every (env, preset) pair is one randomly initialised policy at the default (ATM) sizes; the variants run
-interleaved, one control step each in turn, through LeRobot's pipelines as lerobot-eval calls them
-(pre-processor -> select_action -> post-processor). Prints a Markdown table and writes the JSON.
+Every (env, size, preset) is one randomly initialised policy: size "paper" is ATM's (the config defaults),
+"cpu" the ``lerobot_mate.benchmark`` cpu profile. The variants run interleaved, one control step each in
+turn, through LeRobot's pipelines as lerobot-eval calls them (pre-processor -> select_action ->
+post-processor). Prints a Markdown table and writes the JSON.
 
     .venv/bin/python scripts/bench_inference.py --out benchmarks/bench_inference.json
     .venv/bin/python scripts/bench_inference.py --envs pingpong --presets baseline --compile  # + compiled model
@@ -15,13 +16,23 @@ from pathlib import Path
 import torch
 
 import lerobot_mate  # noqa: F401  (registers the policies and envs)
-from lerobot_mate.speed import InferenceVariant, env_features, inference_policy, machine, measure_latency, preset_moe, raw_observations
+from lerobot_mate.speed import (
+    InferenceVariant,
+    env_features,
+    inference_policy,
+    machine,
+    measure_latency,
+    preset_moe,
+    profile_overrides,
+    raw_observations,
+)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", nargs="+", default=["pingpong", "pingpong2", "metaworld"],
                         choices=["pingpong", "pingpong2", "metaworld"])
+    parser.add_argument("--sizes", nargs="+", default=["paper", "cpu"], choices=["paper", "cpu"])
     parser.add_argument("--presets", nargs="+", default=["baseline", "mate"], help="configs/policy/<name>.json")
     parser.add_argument("--calls", type=int, default=200, help="timed control steps per variant")
     parser.add_argument("--warmup", type=int, default=20)
@@ -34,24 +45,27 @@ def main() -> None:
     variants = []
     for env in args.envs:
         inputs, outputs = env_features(env)
-        for preset in args.presets:
-            for compiled in (False, True) if args.compile else (False,):
-                name = f"{env}/{preset}" + ("/compiled" if compiled else "")
-                policy = inference_policy(inputs, outputs, preset_moe(preset), compile_track_model=compiled)
-                variants.append(InferenceVariant(name, policy, raw_observations(inputs, count=8)))
+        for size in args.sizes:
+            for preset in args.presets:
+                for compiled in (False, True) if args.compile else (False,):
+                    name = f"{env}/{size}/{preset}" + ("/compiled" if compiled else "")
+                    policy = inference_policy(
+                        inputs, outputs, preset_moe(preset), compile_track_model=compiled, **profile_overrides(size)
+                    )
+                    variants.append(InferenceVariant(name, policy, raw_observations(inputs, count=8)))
     before = machine()
     results = measure_latency(variants, calls=args.calls, warmup=args.warmup)
     report = {"machine": before, "load_average_1min_after": machine()["load_average_1min"], "results": results}
 
     print(f"threads={before['threads']} load(1 min)={before['load_average_1min']} -> "
           f"{report['load_average_1min_after']}, {args.calls} calls after {args.warmup} warm-up")
-    print("| env / trajectory model | select_action p50 / p90 / p99 (ms) | with pre/post-processor p50 / p90 / p99 (ms) "
-          "| pre-processor p50 (ms) | in trajectory model |")
-    print("|---|---|---|---|---|")
+    print("| env / size / trajectory model | select_action p50 / p90 / p99 (ms) | with pre/post-processor "
+          "p50 / p90 / p99 (ms) | pre-processor p50 (ms) | select_action CPU p50 (ms) | in trajectory model |")
+    print("|---|---|---|---|---|---|")
     for name, r in results.items():
         sel, pipe = r["select_action_ms"], r["pipeline_ms"]
         print(f"| {name} | {sel['p50']} / {sel['p90']} / {sel['p99']} | {pipe['p50']} / {pipe['p90']} / {pipe['p99']} "
-              f"| {r['preprocessor_ms']['p50']} | {r['track_model_share']:.0%} |")  # fmt: skip
+              f"| {r['preprocessor_ms']['p50']} | {r['select_action_cpu_ms']['p50']} | {r['track_model_share']:.0%} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -52,3 +52,10 @@ def test_expert_share_by_modality_sums_to_one_per_modality(tmp_path):
     assert shares.shape == (2, len(MODALITIES), 4)
     np.testing.assert_allclose(shares.sum(-1), 1.0, rtol=1e-6)
     assert plot_expert_share(shares, tmp_path / "experts.png").is_file()
+
+
+def test_toy_pingpong_cell_reports_the_return_rate(tmp_path):
+    grid = Grid(work=tmp_path / "work", cells=tmp_path / "cells", log=lambda message: None)
+    cell = grid.run_cell("pingpong", PROFILES["toy"], "bc", seed=0)
+    assert list(cell["per_task_success"]) == ["pingpong_return"] and cell["eval_episodes_per_task"] == 1
+    assert "Ping-pong return rate" in render_report([cell])
