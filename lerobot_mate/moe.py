@@ -53,6 +53,12 @@ Choices the paper leaves open, made here:
 * The experts' weights are stacked tensors (E, ...): an expert that gets no assignment in a step gets a
   zero gradient slice, every parameter takes part in every step, and DDP works with or without
   ``find_unused_parameters``.
+
+Dispatch: one stable sort of the S k assignments groups them by expert (admission order inside each
+group), so capacity keeps a prefix of each group; the experts then run in one fused autograd op,
+:class:`_ExpertFFNDispatch`, each only on its own rows. The per-expert counts are the one host sync of a
+forward. ``last_routing`` is telemetry, detached, except ``aux_loss``; ``expert_index`` (B, L, h, k) is
+enough to count which experts any labelling of the tokens (e.g. by modality) goes to.
 """
 
 from __future__ import annotations
@@ -99,7 +105,13 @@ class MoEConfig:
             router's logits small; the cosine router's logits are bounded by 1 / tau already, hence 0 by default.
         layers: indices of the transformer layers whose FFN is the MoE (negative counts from the end, as
             in Python); None means every layer. The other layers keep the model's dense FFN.
-        dropout: dropout inside each expert FFN (and the dense FFN), after the activation and at the output.
+        dropout: dropout after the activation inside each expert (or the dense FFN) and on the layer's output.
+
+    The defaults are MATE's layer: cosine router, E = 4 experts (Tra-MoE's count on the same ATM backbone),
+    k = 2 (so that the task loss trains the router, see ``top_k``), h = 8 sub-tokens (d/h = 48 at d = 384,
+    ATM's attention-head width), tau starting at 0.5 and learnable (Tutel's cosine router), sigma = 0.1 and
+    capacity factor 1.25 (Switch's training value). The paper states none of E, k, h, tau_0, sigma or the
+    capacity; aux_loss_coef = 0.01 is Switch's alpha (and MH-MoE's gate-loss weight).
     """
 
     router: str = "cosine"

@@ -67,7 +67,9 @@ def inference_policy(
     (``track_transformer`` takes a dict of ``TrackTransformerConfig`` fields), with a ``moe`` trajectory model."""
     cameras = sorted(camera_name(k) for k, f in inputs.items() if f.type is FeatureType.VISUAL)
     track = TrackTransformerConfig(moe=moe, cameras=cameras, **overrides.pop("track_transformer", {}))
-    config = MATEConfig(device="cpu", input_features=inputs, output_features=outputs, track_transformer=track, **overrides)
+    config = MATEConfig(
+        device="cpu", input_features=inputs, output_features=outputs, track_transformer=track, **overrides
+    )
     return MATEPolicy(config).eval()
 
 
@@ -187,3 +189,119 @@ def machine() -> dict:
         "cpus": os.cpu_count(),
         "load_average_1min": round(os.getloadavg()[0], 2),
     }
+
+
+# ----- training throughput ---------------------------------------------------------------------------
+TRAIN_CAMERAS = ("corner", "gripper")  # MetaWorld's shape: two cameras, 4-D state and action
+TRAIN_IMAGE_SIZE = {"cpu": 64, "paper": 128}
+
+
+def bench_dataset(root: Path, size: str, num_episodes: int = 4, episode_length: int = 50) -> Path:
+    """A synthetic two-camera dataset with tracks at the profile's image size, made once under ``root``."""
+    from lerobot_mate.synthetic import make_synthetic_track_dataset
+
+    path = Path(root) / f"synthetic_{size}"
+    if not (path / "meta" / "info.json").is_file():
+        make_synthetic_track_dataset(
+            path, num_episodes=num_episodes, episode_length=episode_length, image_size=TRAIN_IMAGE_SIZE[size],
+            cameras=TRAIN_CAMERAS, state_dim=4, pool_size=48,
+        )  # fmt: skip
+    return path
+
+
+def train_policy_config(policy_type: str, size: str, preset: str, track_model_path: Path | None = None):
+    """The ``mate_track`` or ``mate`` config of one benchmark variant; ``preset`` is the trajectory
+    model's FFN (for ``mate``, the frozen model at ``track_model_path`` has it)."""
+    from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig
+
+    overrides = profile_overrides(size)
+    track = overrides.pop("track_transformer", {})
+    if policy_type == "mate_track":
+        return MATETrackConfig(device="cpu", track_transformer=TrackTransformerConfig(moe=preset_moe(preset), **track))
+    return MATEConfig(device="cpu", track_model_path=str(track_model_path), **overrides)
+
+
+def save_track_checkpoint(directory: Path, size: str, preset: str, dataset_root: Path) -> Path:
+    """A randomly initialised stage-1 checkpoint for the dataset at ``dataset_root`` (made once)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+    from lerobot.policies.factory import make_policy
+
+    if not (directory / "model.safetensors").is_file():
+        meta = LeRobotDatasetMetadata("local/bench", root=dataset_root)
+        make_policy(train_policy_config("mate_track", size, preset), ds_meta=meta).save_pretrained(directory)
+    return directory
+
+
+def measure_training(
+    config, dataset_root: Path, batch_size: int, steps: int, warmup: int, num_workers: int = 0, video_backend=None
+) -> dict:
+    """Samples/s of training steps made the way ``lerobot-train`` makes them (``make_dataset``, its DataLoader,
+    the policy's pre-processor, forward + backward + clip + AdamW step), with the time spent waiting for the
+    loader, in the pre-processor and in compute kept apart, and the trajectory model's share of compute
+    (``mate``: the frames the training-time track cache has not seen yet). Peak memory is the process's."""
+    import resource
+
+    from lerobot.configs.default import DatasetConfig
+    from lerobot.configs.train import TrainPipelineConfig
+    from lerobot.datasets.factory import make_dataset
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+    dataset_cfg = DatasetConfig(repo_id="local/bench", root=str(dataset_root))
+    if video_backend:
+        dataset_cfg.video_backend = video_backend
+    dataset = make_dataset(TrainPipelineConfig(dataset=dataset_cfg, policy=config))
+    policy = make_policy(config, ds_meta=dataset.meta).train()
+    preprocessor, _ = make_pre_post_processors(config, dataset_stats=dataset.meta.stats)
+    optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
+    loader = torch.utils.data.DataLoader(
+        dataset, num_workers=num_workers, batch_size=batch_size, shuffle=True, drop_last=False,
+        prefetch_factor=2 if num_workers > 0 else None,
+    )  # fmt: skip
+    track_watch = Stopwatch()
+    if getattr(policy, "track_model", None) is not None:
+        policy._predict_tracks = track_watch.wrap(policy._predict_tracks)
+    rss_before_mb = _rss_mb()
+
+    times: dict[str, list[float]] = {k: [] for k in ("loader", "preprocessor", "compute", "compute_cpu", "track_model")}
+    batches = iter(())
+    for step in range(warmup + steps):
+        start = time.perf_counter()
+        try:
+            batch = next(batches)
+        except StopIteration:
+            batches = iter(loader)
+            batch = next(batches)
+        loaded = time.perf_counter()
+        batch = preprocessor(batch)
+        track_watch.seconds = 0.0
+        computing, cpu_start = time.perf_counter(), time.process_time()
+        loss, _ = policy.forward(batch)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), config.optimizer_grad_clip_norm)
+        optimizer.step()
+        optimizer.zero_grad()
+        end, cpu_end = time.perf_counter(), time.process_time()
+        if step >= warmup:
+            for key, seconds in (("loader", loaded - start), ("preprocessor", computing - loaded),
+                                 ("compute", end - computing), ("compute_cpu", cpu_end - cpu_start),
+                                 ("track_model", track_watch.seconds)):
+                times[key].append(seconds)  # fmt: skip
+    median = {k: float(np.median(v)) for k, v in times.items()}
+    step_seconds = median["loader"] + median["preprocessor"] + median["compute"]
+    return {
+        "batch_size": batch_size,
+        "samples_per_s": round(batch_size / step_seconds, 2),
+        "compute_samples_per_s": round(batch_size / median["compute"], 2),
+        **{f"{k}_s": round(v, 4) for k, v in median.items()},
+        "steps": steps,
+        "warmup": warmup,
+        "num_workers": num_workers,
+        "video_backend": dataset.video_backend,
+        "rss_before_training_mb": round(rss_before_mb),
+        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+    }
+
+
+def _rss_mb() -> float:
+    """Resident memory of this process now (Linux)."""
+    return int(Path("/proc/self/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20

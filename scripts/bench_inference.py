@@ -30,7 +30,7 @@ from lerobot_mate.speed import (
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--envs", nargs="+", default=["pingpong", "pingpong2", "metaworld"],
+    parser.add_argument("--envs", nargs="+", default=["pingpong", "metaworld"],
                         choices=["pingpong", "pingpong2", "metaworld"])
     parser.add_argument("--sizes", nargs="+", default=["paper", "cpu"], choices=["paper", "cpu"])
     parser.add_argument("--presets", nargs="+", default=["baseline", "mate"], help="configs/policy/<name>.json")

@@ -1,8 +1,9 @@
 """Forward+backward time of each MoE variant against a dense FFN of equal active FLOPs, at ATM's shape.
 
 The input is ATM's track-transformer batch: x = (64, 193, 384) (batch 64, 193 tokens, d = 384), in training
-mode (noise, capacity and dropout on), with the variants of the paper's Table 2 built from ``MoEConfig``
-defaults (E = 4, k = 2, capacity 1.25) and the fields named in ``VARIANTS``.
+mode (noise, capacity and dropout on). The variants are the paper's Table 2 rows as the presets hold them:
+the ``policy.track_transformer.moe`` block of ``configs/policy/<name>.json`` (``baseline`` is ATM's dense
+FFN of width 4 d).
 
 FLOP matching. The active multiply-accumulates per token of one forward, counting matrix products only
 (biases, activations, normalisation, softmax, sort and gather are not counted), are
@@ -13,13 +14,16 @@ FLOP matching. The active multiply-accumulates per token of one forward, countin
   sub-tokens runs, ``h k 2 (d/h) H_e``, as if capacity dropped nothing.
 
 Each variant is timed against a dense FFN (Linear -> GELU -> Dropout -> Linear -> Dropout) of width
-``H = round(MoE MACs / (2 d))``. The variants and their dense twins are timed in pairs, back to back, in an
+``H = round(MoE MACs / (2 d))``. A variant and its dense twin are timed as a pair, back to back, in an
 order that rotates every repeat, so that load from other processes hits both sides alike; the table shows
-the medians over the repeats, and each ratio is the median of the per-repeat ratios.
+the medians over the repeats, and each ratio is the median of the per-repeat ratios. The 1-minute load
+average before and after is printed and saved: with more runnable processes than cores, every parallel
+op waits for a descheduled thread, and the many small ops of the MoE suffer far more than the dense FFN's
+six large ones (``--threads 1`` is immune to that).
 
     python scripts/bench_moe.py --out benchmarks/bench_moe.json
 
-The last line printed is ``mate_moe/dense_ffn fwd+bwd ratio: <x>``, <x> being the MATE variant's ratio.
+The last line printed is ``mate_moe/dense_ffn fwd+bwd ratio: <x>``, <x> being the ``mate`` preset's ratio.
 """
 
 from __future__ import annotations
@@ -37,16 +41,14 @@ import torch
 
 from lerobot_mate.moe import MoEConfig, MoEFFN
 
-# Table 2 rows; fields not named keep the MoEConfig defaults (MATE's).
-FIXED = dict(learnable_temperature=False, temperature_init=1.0, noise_std=0.0)
-VARIANTS = {
-    "dense_ffn": MoEConfig(router="dense"),
-    "switch_moe": MoEConfig(router="linear", sub_tokens=1, z_loss_coef=1e-3, **FIXED),
-    "cosine_moe": MoEConfig(router="cosine", sub_tokens=1, **FIXED),
-    "cosine_moe_tn": MoEConfig(router="cosine", sub_tokens=1),
-    "mm_moe": MoEConfig(router="linear", sub_tokens=8, z_loss_coef=1e-3, **FIXED),
-    "mate_moe": MoEConfig(),
-}
+PRESETS = Path(__file__).resolve().parents[1] / "configs" / "policy"
+TABLE_2 = ("baseline", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate")
+
+
+def preset_moe(name: str) -> MoEConfig:
+    """The ``policy.track_transformer.moe`` block of ``configs/policy/<name>.json``."""
+    policy = json.loads((PRESETS / f"{name}.json").read_text())["policy"]
+    return MoEConfig(**policy["track_transformer"]["moe"])
 
 
 def active_macs_per_token(dim: int, cfg: MoEConfig) -> int:
@@ -92,7 +94,8 @@ def main() -> None:
     x = torch.randn(args.batch, args.tokens, args.dim, requires_grad=True)
     grad = torch.randn_like(x)
     pairs = {}
-    for name, cfg in VARIANTS.items():
+    for name in TABLE_2:
+        cfg = preset_moe(name)
         macs = active_macs_per_token(args.dim, cfg)
         hidden = round(macs / (2 * args.dim))
         twin = MoEConfig(router="dense", expert_hidden_dim=hidden, dropout=cfg.dropout)
@@ -112,11 +115,11 @@ def main() -> None:
 
     rows = []
     for name, (moe_t, dense_t) in times.items():
-        _, _, macs, hidden = pairs[name]
+        moe, _, macs, hidden = pairs[name]
         rows.append(
             dict(
                 variant=name,
-                config=asdict(VARIANTS[name]),
+                config=asdict(moe.config),
                 active_mmacs_per_token=macs / 1e6,
                 matched_dense_hidden=hidden,
                 moe_ms=1e3 * statistics.median(moe_t),
@@ -133,7 +136,7 @@ def main() -> None:
     for row in rows:
         print(f"{row['variant']:<15}{row['active_mmacs_per_token']:>11.3f}{row['matched_dense_hidden']:>9}"
               f"{row['moe_ms']:>9.1f}{row['dense_ms']:>10.1f}{row['ratio']:>7.2f}")
-    mate_ratio = next(row["ratio"] for row in rows if row["variant"] == "mate_moe")
+    mate_ratio = next(row["ratio"] for row in rows if row["variant"] == "mate")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(dict(
         shape=[args.batch, args.tokens, args.dim], threads=args.threads, repeats=args.repeats,

@@ -1,6 +1,10 @@
 """The MoE family (lerobot_mate/moe.py): routing math, capacity, telemetry, gradients and bad input."""
 
+import importlib.util
+import json
 import math
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -296,3 +300,22 @@ def test_bad_config_names_the_field(fields, field):
 def test_sub_tokens_must_divide_dim():
     with pytest.raises(ValueError, match=r"sub_tokens=8.*dim=30"):
         MoEFFN(30, MoEConfig(sub_tokens=8))
+
+
+def test_bench_script_smoke(tmp_path, monkeypatch, capsys):
+    """scripts/bench_moe.py at a toy shape: every preset builds, the JSON is written, the last line is the ratio."""
+    path = Path(__file__).resolve().parents[1] / "scripts" / "bench_moe.py"
+    spec = importlib.util.spec_from_file_location("bench_moe", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.active_macs_per_token(384, MoEConfig(router="dense")) == 2 * 384 * 1536
+    assert bench.active_macs_per_token(384, MoEConfig()) == 2 * 384**2 + 8 * 48 * 4 + 8 * 2 * 2 * 48 * 192
+    out = tmp_path / "bench.json"
+    argv = ["bench_moe.py", "--batch", "2", "--tokens", "5", "--dim", "32", "--repeats", "1", "--warmup", "0",
+            "--threads", "1", "--out", str(out)]
+    monkeypatch.setattr(sys, "argv", argv)
+    bench.main()
+    result = json.loads(out.read_text())
+    assert [row["variant"] for row in result["rows"]] == list(bench.TABLE_2)
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last == f"mate_moe/dense_ffn fwd+bwd ratio: {result['mate_ratio']:.3f}"

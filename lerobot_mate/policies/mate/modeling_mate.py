@@ -91,7 +91,7 @@ class MATEPolicy(PreTrainedPolicy):
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
 
     # ----- inference -------------------------------------------------------------------------------
-    # inference_mode rather than no_grad: no version counters or views tracked for the history tensors.
+    # inference_mode rather than no_grad: the tensors made inside skip autograd's version and view tracking.
     @torch.inference_mode()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """(B, action_dim) for the current observation; the policy is queried every ``n_action_steps``."""

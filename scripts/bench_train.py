@@ -1,0 +1,107 @@
+"""Training throughput of ``mate_track`` and ``mate`` on CPU: dense vs MoE trajectory model, cpu vs paper sizes.
+
+Each variant runs in its own process (so its peak memory is its own) on a synthetic two-camera dataset
+(``lerobot_mate.synthetic``) through LeRobot's dataset, DataLoader and pre-processor, and reports frames/s
+of whole steps and of compute alone, the time waiting for the loader (video decoding; ``--num-workers 0``
+keeps it apart from compute), the trajectory model's share and the peak resident memory. With ``--rounds``
+> 1 the variants take turns and the medians over rounds are reported. Prints a table, writes the JSON.
+
+    .venv/bin/python scripts/bench_train.py --out benchmarks/bench_train.json
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_BATCH = {"cpu": 32, "paper": 8}  # paper: ATM trains with 128, far too slow to time on 2 cores
+
+
+def run_variant(args) -> None:
+    """Child process: one variant, one JSON line on stdout."""
+    import torch
+
+    import lerobot_mate  # noqa: F401
+    from lerobot_mate.speed import machine, measure_training, train_policy_config
+
+    torch.set_num_threads(args.threads)
+    track = Path(args.track_model) if args.track_model else None
+    config = train_policy_config(args.policy, args.size, args.preset, track)
+    result = measure_training(config, Path(args.dataset), args.batch_size, args.steps, args.warmup, args.num_workers,
+                              args.video_backend)  # fmt: skip
+    print(json.dumps({**result, "machine": machine()}))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--policies", nargs="+", default=["mate_track", "mate"], choices=["mate_track", "mate"])
+    parser.add_argument("--sizes", nargs="+", default=["cpu", "paper"], choices=["cpu", "paper"])
+    parser.add_argument("--presets", nargs="+", default=["baseline", "mate"], help="trajectory model presets")
+    parser.add_argument("--steps", type=int, default=6, help="timed steps per variant and round")
+    parser.add_argument("--warmup", type=int, default=2, help="untimed steps first (they also fill mate's track cache)")
+    parser.add_argument("--rounds", type=int, default=1)
+    parser.add_argument("--batch-size", type=int, default=None, help=f"default per size: {DEFAULT_BATCH}")
+    parser.add_argument("--num-workers", type=int, default=0)
+    parser.add_argument("--video-backend", default=None, help="default: LeRobot's (torchcodec where it loads)")
+    parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
+    parser.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "mate_bench_train")
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/bench_train.json"))
+    # internal: run one variant in this process
+    for name in ("policy", "size", "preset", "dataset", "track_model"):
+        parser.add_argument(f"--{name.replace('_', '-')}", default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args()  # fmt: skip
+    if args.policy:
+        run_variant(args)
+        return
+
+    import lerobot_mate  # noqa: F401
+    from lerobot_mate.speed import bench_dataset, save_track_checkpoint
+
+    jobs = []
+    for size in args.sizes:
+        dataset = bench_dataset(args.work_dir, size)
+        for policy in args.policies:
+            for preset in args.presets:
+                track = save_track_checkpoint(args.work_dir / f"track_{size}_{preset}", size, preset, dataset) \
+                    if policy == "mate" else None  # fmt: skip
+                jobs.append((f"{policy}/{size}/{preset}", policy, size, preset, dataset, track))
+    runs: dict[str, list[dict]] = {name: [] for name, *_ in jobs}
+    for _ in range(args.rounds):
+        for name, policy, size, preset, dataset, track in jobs:
+            cmd = [sys.executable, __file__, f"--policy={policy}", f"--size={size}", f"--preset={preset}",
+                   f"--dataset={dataset}", f"--batch-size={args.batch_size or DEFAULT_BATCH[size]}",
+                   f"--steps={args.steps}", f"--warmup={args.warmup}", f"--num-workers={args.num_workers}",
+                   f"--threads={args.threads}", *([f"--track-model={track}"] if track else []),
+                   *([f"--video-backend={args.video_backend}"] if args.video_backend else [])]  # fmt: skip
+            done = subprocess.run(cmd, capture_output=True, text=True)
+            if done.returncode != 0:
+                sys.exit(f"{name} failed:\n{done.stderr[-3000:]}")
+            runs[name].append(json.loads(done.stdout.strip().splitlines()[-1]))
+            print(f"{name}: {runs[name][-1]['samples_per_s']} frames/s", file=sys.stderr)
+
+    results = {}
+    for name, rounds in runs.items():
+        merged = dict(rounds[0])
+        for key, value in rounds[0].items():
+            if isinstance(value, float):
+                merged[key] = round(float(np.median([r[key] for r in rounds])), 4)
+        results[name] = {**merged, "rounds": len(rounds)}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"command": " ".join(sys.argv), "results": results}, indent=2) + "\n")
+
+    print("| policy / size / trajectory model | batch | frames/s (whole step) | frames/s (compute only) "
+          "| loader s/step | compute s/step | compute CPU s/step | of which trajectory model | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, r in results.items():
+        print(f"| {name} | {r['batch_size']} | {r['samples_per_s']} | {r['compute_samples_per_s']} "
+              f"| {r['loader_s']:.3f} | {r['compute_s']:.3f} | {r['compute_cpu_s']:.3f} | {r['track_model_s']:.3f} s "
+              f"| {r['peak_rss_mb']} |")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
