@@ -23,16 +23,11 @@ from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 from lerobot_mate.synthetic import make_synthetic_track_dataset
 from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING
 
+from test_mate_policy import POLICY, TRACK
+
 BIN = Path(sys.executable).parent
-TRACK = {"dim": 32, "depth": 2, "heads": 2, "dim_head": 16, "ffn_hidden_dim": 64, "image_size": 32, "patch_size": 8}
 # 4 query points: 16 track + 16 image + 1 text tokens per sample, far fewer than the 64 experts.
 TRACK_MOE = {"router": "cosine", "num_experts": 64, "top_k": 1, "sub_tokens": 1}
-POLICY = {
-    "image_size": 32, "patch_size": 8, "query_grid": 2, "n_obs_steps": 3,
-    "spatial_dim": 32, "spatial_depth": 1, "spatial_heads": 2, "spatial_dim_head": 16, "spatial_ffn_dim": 64,
-    "temporal_dim": 32, "temporal_depth": 1, "temporal_heads": 2, "temporal_dim_head": 16, "temporal_ffn_dim": 64,
-    "head_hidden_dim": 64,
-}  # fmt: skip
 POLICY_MOE = {"router": "cosine", "num_experts": 128, "top_k": 1, "sub_tokens": 1}
 
 pytestmark = pytest.mark.skipif(

@@ -21,23 +21,10 @@ from lerobot_mate.speed import (
 from lerobot_mate.synthetic import make_synthetic_track_dataset
 from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING, load_text_encoder
 
-TRACK = {"dim": 32, "depth": 2, "heads": 2, "dim_head": 16, "ffn_hidden_dim": 64, "image_size": 32, "patch_size": 8}
-POLICY = {
-    "image_size": 32, "patch_size": 8, "query_grid": 2, "n_obs_steps": 3,
-    "spatial_dim": 32, "spatial_depth": 1, "spatial_heads": 2, "spatial_dim_head": 16, "spatial_ffn_dim": 64,
-    "temporal_dim": 32, "temporal_depth": 1, "temporal_heads": 2, "temporal_dim_head": 16, "temporal_ffn_dim": 64,
-    "head_hidden_dim": 64,
-}  # fmt: skip
+from test_mate_policy import POLICY, TRACK
+from test_moe import one_thread  # noqa: F401  (autouse: tiny models run faster on one thread)
+
 CAMERAS = ("observation.images.front", "observation.images.side")
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny models: on a shared machine, handing work to a second thread costs more than the work."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def features(state_dim=3) -> tuple[dict, dict]:
