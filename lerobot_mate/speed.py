@@ -286,19 +286,26 @@ def measure_training(
                                  ("compute", end - computing), ("compute_cpu", cpu_end - cpu_start),
                                  ("track_model", track_watch.seconds)):
                 times[key].append(seconds)  # fmt: skip
-    median = {k: float(np.median(v)) for k, v in times.items()}
-    step_seconds = median["loader"] + median["preprocessor"] + median["compute"]
+    median = {f"{k}_s": round(float(np.median(v)), 4) for k, v in times.items()}
     return {
         "batch_size": batch_size,
-        "samples_per_s": round(batch_size / step_seconds, 2),
-        "compute_samples_per_s": round(batch_size / median["compute"], 2),
-        **{f"{k}_s": round(v, 4) for k, v in median.items()},
+        **throughput(batch_size, median),
+        **median,
         "steps": steps,
         "warmup": warmup,
         "num_workers": num_workers,
         "video_backend": dataset.video_backend,
         "rss_before_training_mb": round(rss_before_mb),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+    }
+
+
+def throughput(batch_size: int, seconds: dict[str, float]) -> dict[str, float]:
+    """Frames/s of whole steps (loader + pre-processor + compute) and of compute alone."""
+    step = seconds["loader_s"] + seconds["preprocessor_s"] + seconds["compute_s"]
+    return {
+        "samples_per_s": round(batch_size / step, 2),
+        "compute_samples_per_s": round(batch_size / seconds["compute_s"], 2),
     }
 
 

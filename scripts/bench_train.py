@@ -4,7 +4,8 @@ Each variant runs in its own process (so its peak memory is its own) on a synthe
 (``lerobot_mate.synthetic``) through LeRobot's dataset, DataLoader and pre-processor, and reports frames/s
 of whole steps and of compute alone, the time waiting for the loader (video decoding; ``--num-workers 0``
 keeps it apart from compute), the trajectory model's share and the peak resident memory. With ``--rounds``
-> 1 the variants take turns and the medians over rounds are reported. Prints a table, writes the JSON.
+> 1 the variants take turns and the medians of the step times over rounds are reported (each round's frames/s
+stays in the JSON). Prints a table, writes the JSON.
 
     .venv/bin/python scripts/bench_train.py --out benchmarks/bench_train.json
 """
@@ -59,7 +60,7 @@ def main() -> None:
         return
 
     import lerobot_mate  # noqa: F401
-    from lerobot_mate.speed import bench_dataset, save_track_checkpoint
+    from lerobot_mate.speed import bench_dataset, save_track_checkpoint, throughput
 
     jobs = []
     for size in args.sizes:
@@ -85,11 +86,11 @@ def main() -> None:
 
     results = {}
     for name, rounds in runs.items():
-        merged = dict(rounds[0])
-        for key, value in rounds[0].items():
-            if isinstance(value, float):
-                merged[key] = round(float(np.median([r[key] for r in rounds])), 4)
-        results[name] = {**merged, "rounds": len(rounds)}
+        seconds = {k: round(float(np.median([r[k] for r in rounds])), 4) for k in rounds[0]
+                   if k.endswith("_s") and not k.endswith("per_s")}  # fmt: skip
+        peak = max(r["peak_rss_mb"] for r in rounds)
+        results[name] = {**rounds[0], **seconds, **throughput(rounds[0]["batch_size"], seconds), "peak_rss_mb": peak,
+                         "per_round_samples_per_s": [r["samples_per_s"] for r in rounds]}  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"command": " ".join(sys.argv), "results": results}, indent=2) + "\n")
 
