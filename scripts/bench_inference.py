@@ -6,7 +6,7 @@ turn, through LeRobot's pipelines as lerobot-eval calls them (pre-processor -> s
 post-processor). Prints a Markdown table and writes the JSON.
 
     .venv/bin/python scripts/bench_inference.py --out benchmarks/bench_inference.json
-    .venv/bin/python scripts/bench_inference.py --envs pingpong --presets baseline --compile  # + compiled model
+    .venv/bin/python scripts/bench_inference.py --envs pingpong --sizes paper --compile  # + torch.compile
 """
 
 import argparse
@@ -37,7 +37,8 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=200, help="timed control steps per variant")
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
-    parser.add_argument("--compile", action="store_true", help="also time each variant with compile_track_model")
+    parser.add_argument("--compile", action="store_true",
+                        help="also time each variant with its trajectory model under torch.compile")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/bench_inference.json"))
     args = parser.parse_args()  # fmt: skip
     torch.set_num_threads(args.threads)
@@ -49,9 +50,13 @@ def main() -> None:
             for preset in args.presets:
                 for compiled in (False, True) if args.compile else (False,):
                     name = f"{env}/{size}/{preset}" + ("/compiled" if compiled else "")
-                    policy = inference_policy(
-                        inputs, outputs, preset_moe(preset), compile_track_model=compiled, **profile_overrides(size)
-                    )
+                    policy = inference_policy(inputs, outputs, preset_moe(preset), **profile_overrides(size))
+                    if compiled:
+                        # Measured, not offered by the policy: it did not beat eager on 2 CPU cores, and the
+                        # MoE's data-dependent expert counts make dynamo recompile until its limit.
+                        policy.track_model.predict = torch.compile(
+                            policy.track_model.predict, dynamic=False, options={"freezing": True}
+                        )
                     variants.append(InferenceVariant(name, policy, raw_observations(inputs, count=8)))
     before = machine()
     results = measure_latency(variants, calls=args.calls, warmup=args.warmup)

@@ -1,7 +1,5 @@
 """The fast inference paths give the plain path's actions, and the benchmark helpers run (no timing asserted)."""
 
-import shutil
-
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
@@ -86,14 +84,6 @@ def test_training_still_backpropagates_after_select_action():
     loss, _ = policy.train()(batch)
     loss.backward()
     assert policy.model.head[0].weight.grad is not None
-
-
-@pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="inductor needs a C++ compiler")
-def test_compiled_trajectory_model_gives_the_eager_actions():
-    eager, compiled = tiny_policy("baseline"), tiny_policy("baseline", compile_track_model=True)
-    compiled.load_state_dict(eager.state_dict())
-    for obs in observations(2):
-        torch.testing.assert_close(compiled.select_action(obs), eager.select_action(obs), rtol=1e-4, atol=1e-5)
 
 
 def test_preprocessor_embeds_each_task_string_once(monkeypatch):

@@ -39,10 +39,6 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
         query_grid: the trajectory model is queried on ATM's double grid: 2 * query_grid^2 points.
         cache_track_predictions: in training, keep each dataset frame's predicted tracks (the model is
             frozen and its input is not augmented, so they never change) instead of recomputing them.
-        compile_track_model: ``torch.compile`` the frozen trajectory model for ``select_action`` (inductor,
-            weights frozen as constants; same tracks to float tolerance). On 2 CPU cores it cut the dense
-            model's time by about a fifth and slowed the MoE one, and the first call compiles for one to two
-            minutes, hence off by default (``scripts/bench_inference.py --compile`` measures it).
         n_obs_steps: history window of the temporal transformer (ATM: 10).
         chunk_size: actions predicted per step; n_action_steps: how many of them are executed before
             the policy is queried again (ATM: 1 and 1; ACT-style chunking with larger values).
@@ -66,7 +62,6 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     use_language_token: bool | None = None
     query_grid: int = 4
     cache_track_predictions: bool = True
-    compile_track_model: bool = False
 
     n_obs_steps: int = 10
     chunk_size: int = 1

@@ -7,7 +7,6 @@ reads the action token and the raw predicted track coordinates (late fusion).
 
 import copy
 from collections import deque
-from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -54,11 +53,6 @@ class MATEPolicy(PreTrainedPolicy):
             if track_source is not None:
                 self.track_model.load_state_dict(track_source.model.state_dict())
             self.track_model.requires_grad_(False).eval()
-        # Compiled lazily at the first select_action, i.e. after from_pretrained has loaded the weights that
-        # freezing bakes in; training always runs the eager model (its batches change shape).
-        self._compiled_predict = None
-        if config.compile_track_model and self.track_model is not None:
-            self._compiled_predict = torch.compile(self.track_model.predict, dynamic=False, options={"freezing": True})
         # Saved with the weights, so a checkpoint knows its trajectory model is the trained one.
         self.register_buffer("track_model_loaded", torch.tensor(track_source is not None))
         # ATM queries the frozen model on its fixed double grid (method.md §1.5).
@@ -114,7 +108,7 @@ class MATEPolicy(PreTrainedPolicy):
         check_finite(batch)
         images = torch.stack([batch[key] for key in self.config.image_features], dim=1)  # (B, V, 3, S, S)
         text = batch.get(OBS_LANGUAGE_EMBEDDING)
-        tracks = self._predict_tracks(images, text, self._compiled_predict) if self.track_model is not None else None
+        tracks = self._predict_tracks(images, text) if self.track_model is not None else None
         spatial = self.model.encode_steps(images, text, tracks)  # (B, d_t)
         self._history.append((spatial, batch.get(OBS_STATE), tracks))
 
@@ -126,12 +120,11 @@ class MATEPolicy(PreTrainedPolicy):
         tracks = torch.stack([t for _, _, t in steps], dim=1) if steps[0][2] is not None else None
         return self.model.decode(spatial, state, tracks, last_step_only=True)[:, -1]
 
-    def _predict_tracks(self, images: Tensor, text: Tensor, predict: Callable | None = None) -> Tensor:
-        """(M, V, 3, S, S) frames -> (M, V, T, N, 2): one batched trajectory-model call for all cameras, with
-        ``predict`` (default: the eager ``track_model.predict``)."""
+    def _predict_tracks(self, images: Tensor, text: Tensor) -> Tensor:
+        """(M, V, 3, S, S) frames -> (M, V, T, N, 2): one batched trajectory-model call for all cameras."""
         m, v = images.shape[:2]
         queries = self.track_queries.unsqueeze(0).expand(m * v, -1, -1)
-        tracks = (predict or self.track_model.predict)(images.flatten(0, 1), queries, text.repeat_interleave(v, dim=0))
+        tracks = self.track_model.predict(images.flatten(0, 1), queries, text.repeat_interleave(v, dim=0))
         return tracks.unflatten(0, (m, v))
 
     # ----- training --------------------------------------------------------------------------------
