@@ -16,13 +16,7 @@ from lerobot_mate.moe import MoEConfig, MoEFFN, normalized_entropy
 DIM = 32
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """These tensors are tiny: one thread is faster, and immune to a busy machine's oversubscription."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tiny tensors: see conftest.py
 
 
 def make(train: bool = False, seed: int = 0, dim: int = DIM, **fields) -> MoEFFN:

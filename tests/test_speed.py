@@ -20,7 +20,8 @@ from lerobot_mate.synthetic import make_synthetic_track_dataset
 from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING, load_text_encoder
 
 from test_mate_policy import POLICY, TRACK
-from test_moe import one_thread  # noqa: F401  (autouse: tiny models run faster on one thread)
+
+pytestmark = pytest.mark.usefixtures("one_thread")  # tiny models: see conftest.py
 
 CAMERAS = ("observation.images.front", "observation.images.side")
 
