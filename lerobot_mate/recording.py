@@ -276,3 +276,11 @@ def record_expert_datasets(
         for dataset in datasets.values():
             dataset.finalize()
     return datasets
+
+
+def describe_datasets(datasets: dict[str, LeRobotDataset]) -> str:
+    """One line per written dataset: split, folder, episode and frame counts (the recording scripts' summary)."""
+    return "\n".join(
+        f"{split}: {ds.root} ({ds.meta.total_episodes} episodes, {ds.meta.total_frames} frames)"
+        for split, ds in datasets.items()
+    )

@@ -13,7 +13,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
 
 from lerobot_mate.envs.mw_suite import FEW_DEMO_TASKS, MWSuiteEnv, make_mw_expert  # noqa: E402
-from lerobot_mate.recording import record_expert_datasets  # noqa: E402
+from lerobot_mate.recording import describe_datasets, record_expert_datasets  # noqa: E402
 
 
 def main() -> None:
@@ -53,9 +53,7 @@ def main() -> None:
         overwrite=args.overwrite,
         robot_type="sawyer",
     )
-    for split, dataset in datasets.items():
-        meta = dataset.meta
-        print(f"{split}: {dataset.root} ({meta.total_episodes} episodes, {meta.total_frames} frames)")
+    print(describe_datasets(datasets))
 
 
 if __name__ == "__main__":

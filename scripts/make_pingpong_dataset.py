@@ -17,7 +17,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
 
 from lerobot_mate.envs.pingpong.expert import PingPongExpert  # noqa: E402
 from lerobot_mate.envs.pingpong.pingpong import TASK, make_pingpong_env  # noqa: E402
-from lerobot_mate.recording import record_expert_datasets  # noqa: E402
+from lerobot_mate.recording import describe_datasets, record_expert_datasets  # noqa: E402
 
 
 def main() -> None:
@@ -63,9 +63,7 @@ def main() -> None:
         overwrite=args.overwrite,
         robot_type="z1_gantry",
     )
-    for split, dataset in datasets.items():
-        meta = dataset.meta
-        print(f"{split}: {dataset.root} ({meta.total_episodes} episodes, {meta.total_frames} frames)")
+    print(describe_datasets(datasets))
 
 
 if __name__ == "__main__":
