@@ -6,12 +6,15 @@ the policy with ``lerobot-train`` and evaluates every task with ``lerobot-eval``
 through LeRobot's CLIs in subprocesses; finished stages are reused, finished cells are skipped.
 """
 
+import fcntl
 import json
+import os
 import platform
 import subprocess
 import sys
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
@@ -25,8 +28,8 @@ BIN = Path(sys.executable).parent
 
 @dataclass(frozen=True)
 class Profile:
-    """Sizes of one benchmark scale: ``toy`` (tests), ``demo`` (``make demo``, about 30 minutes for two
-    variants on 2 cores), ``cpu`` (a cell well under an hour on 2 cores), ``paper`` (ATM's sizes)."""
+    """Sizes of one benchmark scale: ``toy`` (tests), ``demo`` (``make demo``: 23 minutes for two variants
+    on 2 cores), ``cpu`` (a cell in 10-20 minutes on one core), ``paper`` (ATM's sizes)."""
 
     name: str
     n_demos: int
@@ -61,23 +64,29 @@ PROFILES = {
         diffusion_flags=_flags("", down_dims="[16,32]", diffusion_step_embed_dim=16, num_inference_steps=2,
                                horizon=8, n_action_steps=4, spatial_softmax_num_keypoints=8),
     ),
+    # demo and cpu: the models of the cpu size; a stage-1 step (batch 16) takes ~0.8 s on 2 cores, a stage-2
+    # step ~0.7 s (n_obs_steps 2; 4 doubles it), an eval episode ~7 s.
     "demo": Profile(
         name="demo", n_demos=5, n_videos=10, image_size=64, episode_length=150, eval_episodes=5,
-        track_steps=600, policy_steps=600, batch_size=16, tasks={"metaworld": ("button-press-v3", "drawer-open-v3")},
+        track_steps=500, policy_steps=600, batch_size=16, tasks={"metaworld": ("button-press-v3", "drawer-open-v3")},
         track_flags=_flags("track_transformer.", dim=128, depth=4, heads=4, dim_head=32, ffn_hidden_dim=512,
                            image_size=64, patch_size=8),
-        policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=4, spatial_depth=2, temporal_depth=2,
+        policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=2, spatial_depth=2, temporal_depth=2,
                             head_hidden_dim=256),
     ),
     "cpu": Profile(
-        name="cpu", n_demos=10, n_videos=50, image_size=64, episode_length=200, eval_episodes=10,
-        track_steps=3000, policy_steps=3000, batch_size=32,
+        name="cpu", n_demos=10, n_videos=20, image_size=64, episode_length=150, eval_episodes=5,
+        track_steps=400, policy_steps=400, batch_size=16,
         track_flags=_flags("track_transformer.", dim=128, depth=4, heads=4, dim_head=32, ffn_hidden_dim=512,
                            image_size=64, patch_size=8),
-        policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=4, spatial_depth=2, temporal_depth=2,
+        policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=2, spatial_depth=2, temporal_depth=2,
                             head_hidden_dim=256),
-        act_flags=_flags("", dim_model=256, n_heads=4, dim_feedforward=1024, chunk_size=20, n_action_steps=20),
-        diffusion_flags=_flags("", down_dims="[64,128,256]", num_inference_steps=10, horizon=16, n_action_steps=8),
+        # LeRobot's learning-rate defaults suit 100k-step runs: ACT's 1e-5 (and no warm-up) barely moves a
+        # randomly initialised backbone in 400 steps, and diffusion's 500 warm-up steps would outlast the run.
+        act_flags=_flags("", dim_model=256, n_heads=4, dim_feedforward=1024, chunk_size=20, n_action_steps=20,
+                         optimizer_lr=1e-4, optimizer_lr_backbone=1e-4),
+        diffusion_flags=_flags("", down_dims="[64,128,256]", num_inference_steps=10, horizon=16, n_action_steps=8,
+                               scheduler_warmup_steps=40),
     ),
     "paper": Profile(
         name="paper", n_demos=10, n_videos=50, image_size=128, episode_length=500, eval_episodes=20,
@@ -176,6 +185,7 @@ class Grid:
     cells: Path
     tracker: str = "lk"
     log: Callable[[str], None] = field(default=print)
+    threads: int | None = None  # torch threads of each CLI run (OMP_NUM_THREADS); None: PyTorch's default
 
     def cell_path(self, suite: str, profile: str, variant: str, seed: int) -> Path:
         return self.cells / f"{suite}__{profile}__{variant}__seed{seed}.json"
@@ -188,11 +198,8 @@ class Grid:
         suite, variant = _suites()[suite_name], VARIANTS[variant_name]
         tasks = profile.tasks.get(suite.name, suite.tasks)
         started = time.perf_counter()
-        demos, videos = self.datasets(suite, profile, tasks)
-        track_dir, track_seconds, routing = None, 0.0, {}
-        if variant.track_preset:
-            track_dir, track_seconds = self.train_track_model(suite, profile, variant.track_preset, videos)
-            routing = final_routing(self.track_model_dir(suite, profile, variant.track_preset) / "telemetry.jsonl")
+        demos, _ = self.datasets(suite, profile, tasks)
+        track_dir, track_seconds, routing = self.track_model(suite_name, profile, variant_name)
         cell_dir = self.work / f"{suite.name}_{profile.name}" / "cells" / f"{variant.name}_seed{seed}"
         flags = variant.policy_flags(profile)
         if track_dir is not None:
@@ -215,6 +222,15 @@ class Grid:
         self.log(f"[grid] {path.name}: success {cell['success']:.1f}%")
         return json.loads(path.read_text())
 
+    def track_model(self, suite_name: str, profile: Profile, variant_name: str) -> tuple[Path | None, float, dict]:
+        """The variant's trained trajectory model (None without tracks), its training seconds and final routing."""
+        suite, preset = _suites()[suite_name], VARIANTS[variant_name].track_preset
+        if preset is None:
+            return None, 0.0, {}
+        _, videos = self.datasets(suite, profile, profile.tasks.get(suite.name, suite.tasks))
+        track_dir, seconds = self.train_track_model(suite, profile, preset, videos)
+        return track_dir, seconds, final_routing(self.track_model_dir(suite, profile, preset) / "telemetry.jsonl")
+
     def datasets(self, suite: Suite, profile: Profile, tasks) -> tuple[Path, Path]:
         """Demos and track-labelled videos of the suite at this profile; recorded once."""
         from lerobot_mate.tracks import annotate_dataset
@@ -223,12 +239,13 @@ class Grid:
         root = self.work / f"{suite.name}_{profile.name}" / "data"
         name = suite.name
         demos, videos, labelled = root / f"{name}_demos", root / f"{name}_videos", root / f"{name}_videos_tracks"
-        if not (demos / "meta" / "info.json").is_file() or not (videos / "meta" / "info.json").is_file():
-            self.log(f"[grid] recording {suite.name} ({len(tasks)} tasks) into {root}")
-            suite.record(root, name, tasks, profile)
-        if not (labelled / "meta" / "info.json").is_file():
-            self.log(f"[grid] labelling tracks ({self.tracker}) into {labelled}")
-            annotate_dataset(f"local/{name}_videos", videos, labelled, config=TrackLabelConfig(backend=self.tracker))
+        with _exclusive(root):
+            if not (demos / "meta" / "info.json").is_file() or not (videos / "meta" / "info.json").is_file():
+                self.log(f"[grid] recording {suite.name} ({len(tasks)} tasks) into {root}")
+                suite.record(root, name, tasks, profile)
+            if not (labelled / "meta" / "info.json").is_file():
+                self.log(f"[grid] labelling tracks ({self.tracker}) into {labelled}")
+                annotate_dataset(f"local/{name}_videos", videos, labelled, config=TrackLabelConfig(backend=self.tracker))
         return demos, labelled
 
     def track_model_dir(self, suite: Suite, profile: Profile, preset: str) -> Path:
@@ -239,7 +256,8 @@ class Grid:
         flags = [f"--config_path={PRESETS / f'{preset}.json'}", *profile.track_flags,
                  f"--policy.telemetry_path={out / 'telemetry.jsonl'}",
                  f"--policy.telemetry_every={max(1, profile.track_steps // 200)}"]  # fmt: skip
-        return self.train("mate_track", videos, out / "train", profile.track_steps, profile, 0, flags)
+        with _exclusive(out):
+            return self.train("mate_track", videos, out / "train", profile.track_steps, profile, 0, flags)
 
     def train(self, policy_type: str, dataset: Path, output_dir: Path, steps: int, profile: Profile, seed: int, flags) -> tuple[Path, float]:
         checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
@@ -276,16 +294,44 @@ class Grid:
                     stale.unlink() if stale.is_file() else stale.rmdir()
                 out.rmdir()
             self._run(cmd, out.parent / f"{task}.log")
-        return float(json.loads(info.read_text())["overall"]["pc_success"])
+        success = float(json.loads(info.read_text())["overall"]["pc_success"])
+        self.log(f"[grid] {task}: {success:.0f}% success over {episodes} episodes")
+        return success
+
+    def _env(self) -> dict[str, str]:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # progress lines as they happen, not per 8 KiB block
+        if self.threads:
+            env["OMP_NUM_THREADS"] = str(self.threads)
+        return env
 
     def _run(self, cmd: list[str], log_file: Path) -> None:
+        """Run one CLI with its full output in ``log_file``; LeRobot's training-log lines go to the console too."""
         log_file.parent.mkdir(parents=True, exist_ok=True)
         self.log(f"[grid] $ {' '.join(cmd)}  (log: {log_file})")
-        with log_file.open("w") as log:
-            result = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT)
-        if result.returncode != 0:
+        with log_file.open("w") as log, subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, errors="replace",
+            env=self._env(),
+        ) as process:
+            for line in process.stdout:
+                log.write(line)
+                if " step:" in line and " loss:" in line:  # lerobot-train's log_freq line
+                    self.log(f"[grid]   {line[line.index('step:') :].strip()}")
+        if process.returncode != 0:
             tail = log_file.read_text()[-2000:]
-            raise RuntimeError(f"{cmd[0]} failed (exit {result.returncode}); see {log_file}:\n{tail}")
+            raise RuntimeError(f"{cmd[0]} failed (exit {process.returncode}); see {log_file}:\n{tail}")
+
+
+@contextmanager
+def _exclusive(folder: Path):
+    """Hold ``folder/.lock``: grid processes running side by side make a shared stage (datasets, a trajectory
+    model) once, the others wait for it and then reuse it."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with (folder / ".lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def final_routing(telemetry: Path, last_rows: int = 10) -> dict[str, float]:
@@ -299,7 +345,5 @@ def final_routing(telemetry: Path, last_rows: int = 10) -> dict[str, float]:
 
 
 def machine() -> dict[str, str | int]:
-    import os
-
     return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
             "cpus": os.cpu_count() or 0, "python": platform.python_version()}  # fmt: skip

@@ -32,16 +32,17 @@ def _table(cells: list[dict], suite: str, profile: str, rows, paper: dict[str, f
     by_variant = defaultdict(list)
     for cell in chosen:
         by_variant[cell["variant"]].append(cell)
-    lines = ["| method | " + " | ".join(tasks) + " | average | seeds | paper (LIBERO avg) |",
-             "|---|" + "---|" * (len(tasks) + 3)]  # fmt: skip
+    lines = ["| method | " + " | ".join(tasks) + " | average | seeds | train min (track + policy) | paper (LIBERO avg) |",
+             "|---|" + "---|" * (len(tasks) + 4)]  # fmt: skip
     for variant in rows:
         runs = by_variant.get(variant, [])
         if not runs:
             continue
         per_task = [_mean_std([r["per_task_success"][t] for r in runs if t in r["per_task_success"]]) for t in tasks]
         reference = f"{paper[variant]:.2f}" if variant in paper else ""
+        track, policy = (np.mean([r["train_seconds"][k] for r in runs]) / 60 for k in ("track_model", "policy"))
         lines.append(f"| {variant} | " + " | ".join(per_task) + f" | {_mean_std([r['success'] for r in runs])} | "
-                     f"{len(runs)} | {reference} |")  # fmt: skip
+                     f"{len(runs)} | {track:.1f} + {policy:.1f} | {reference} |")  # fmt: skip
     return lines
 
 
@@ -105,6 +106,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None) -> str:
                 f"- command: `{example['command']}`", ""]  # fmt: skip
     if figures_dir is not None:
         present = [name for name in FIGURES if (figures_dir / name).is_file()]
+        present += sorted(p.name for p in figures_dir.glob("tracks_*.gif"))  # scripts/render_policy_tracks.py
         if present:
             out += ["## Figures", "", *[f"![{name}]({name})" for name in present], ""]
     return "\n".join(out)

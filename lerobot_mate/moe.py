@@ -57,7 +57,13 @@ Choices the paper leaves open, made here:
 Dispatch: one stable sort of the S k assignments groups them by expert (admission order inside each
 group), so capacity keeps a prefix of each group; the experts then run in one fused autograd op,
 :class:`_ExpertFFNDispatch`, each only on its own rows. The per-expert counts are the one host sync of a
-forward. ``last_routing`` is telemetry, detached, except ``aux_loss``; ``expert_index`` (B, L, h, k) is
+forward. At inference (eval mode, where nothing is dropped) the layer may instead run every expert on
+every sub-token, in two GEMMs over the concatenated experts with the gates of the unchosen experts at zero:
+the same output to float rounding, without the sort, gathers and scatters that dominate a small batch's
+latency. It does so when that costs no more FLOPs than the dense FFN would (``E * hidden <= 4 * dim``, true
+for the multi-modal rows) and the (S, E * hidden) activations stay within ``ALL_EXPERTS_MAX_ELEMENTS``
+(measured on 2 CPU cores, MATE's layer at 193 tokens: 0.9 vs 1.3 ms at d = 128, one sample; 3.2 vs 2.5 ms
+at d = 384, where the activations no longer stay in cache). ``last_routing`` is telemetry, detached, except ``aux_loss``; ``expert_index`` (B, L, h, k) is
 enough to count which experts any labelling of the tokens (e.g. by modality) goes to.
 """
 
@@ -75,6 +81,8 @@ ROUTERS = ("dense", "linear", "cosine")
 TAU_MIN, TAU_MAX = 0.01, 100.0
 # Hidden activations per chunk of the fused expert FFN on a CPU (8 MiB in float32, small enough to stay in cache).
 CHUNK_ELEMENTS = 1 << 21
+# Largest (sub-tokens x all experts' hidden) activation of the all-experts inference path (4 MiB in float32).
+ALL_EXPERTS_MAX_ELEMENTS = 1 << 20
 
 
 @dataclass
@@ -174,7 +182,7 @@ class Routing:
     route_load: float  # H(p)/log E of route_counts (module docstring)
     processed_load: float  # H(p)/log E of processed_counts
     dropped_fraction: float  # 1 - sum(processed_counts) / sum(route_counts)
-    aux_loss: torch.Tensor  # scalar: aux_loss_coef * balance + z_loss_coef * z
+    aux_loss: torch.Tensor  # scalar: aux_loss_coef * balance + z_loss_coef * z; 0 in eval mode without autograd
 
 
 def normalized_entropy(counts: list[int]) -> float:
@@ -316,6 +324,7 @@ class MoEFFN(nn.Module):
         self.expert_w2 = _linear_init(E, d_s, hidden, fan_in=hidden)
         self.expert_b2 = _linear_init(E, d_s, fan_in=hidden)
         self.dropout = nn.Dropout(config.dropout)
+        self.infer_all_experts = E * hidden <= 4 * dim  # module docstring, "Dispatch"
 
     @property
     def tau(self) -> torch.Tensor:
@@ -346,11 +355,16 @@ class MoEFFN(nn.Module):
         logits = self.route_logits(s)  # (S, E)
         top_logits, expert_index = logits.topk(k, dim=-1)  # (S, k), k distinct experts per sub-token
         weights = _softmax_rows(top_logits)  # (S, k) Eq. (topk_softmax)
-        y, kept, route_counts, processed_counts, capacity = self._dispatch(s, expert_index, weights)
+        E, hidden = self.expert_w1.shape[:2]
+        if self.infer_all_experts and not self.training and s.shape[0] * E * hidden <= ALL_EXPERTS_MAX_ELEMENTS:
+            y, kept, route_counts, processed_counts, capacity = self._all_experts(s, expert_index, weights)
+        else:
+            y, kept, route_counts, processed_counts, capacity = self._dispatch(s, expert_index, weights)
         out = y.reshape(B, L, dim)  # merge the h sub-tokens
         if h > 1:
             out = self.W_merge(out)
         total = sum(route_counts)
+        trains = self.training or torch.is_grad_enabled()  # else (inference) skip the aux loss's softmax over E
         self.last_routing = Routing(
             expert_index=expert_index.detach().reshape(B, L, h, k),
             weights=weights.detach().reshape(B, L, h, k),
@@ -361,7 +375,7 @@ class MoEFFN(nn.Module):
             route_load=normalized_entropy(route_counts),
             processed_load=normalized_entropy(processed_counts),
             dropped_fraction=1.0 - sum(processed_counts) / total if total else 0.0,
-            aux_loss=self._aux_loss(logits, route_counts),
+            aux_loss=self._aux_loss(logits, route_counts) if trains else x.new_zeros(()),
         )
         return self.dropout(out)
 
@@ -393,6 +407,20 @@ class MoEFFN(nn.Module):
         kept = torch.zeros(S * k, dtype=torch.bool, device=s.device)
         kept[admitted] = True
         return y, kept.view(k, S).t(), route_counts, processed_counts, capacity
+
+    def _all_experts(self, s: torch.Tensor, expert_index: torch.Tensor, weights: torch.Tensor):
+        """The inference path of the module docstring's "Dispatch": ``y_j = sum_e G_je FFN_e(s_j)`` for all e,
+        with ``G_je = 0`` for the experts sub-token j did not choose; nothing is dropped."""
+        S, k = expert_index.shape
+        E, hidden, d_s = self.expert_w1.shape
+        gate = s.new_zeros(S, E).scatter_(1, expert_index, weights.to(s.dtype))  # (S, E)
+        act = torch.ops.aten.gelu_(F.linear(s, self.expert_w1.reshape(E * hidden, d_s), self.expert_b1.reshape(-1)))
+        act.view(S, E, hidden).mul_(gate[:, :, None])  # (S, E*H); G FFN_e(s) = W2 (G act) + G b2
+        w2 = self.expert_w2.transpose(1, 2).reshape(E * hidden, d_s)
+        y = torch.addmm(gate @ self.expert_b2, act, w2)  # (S, d/h)
+        route_counts = torch.bincount(expert_index.reshape(-1), minlength=E).tolist()
+        kept = torch.ones(S, k, dtype=torch.bool, device=s.device)
+        return y, kept, route_counts, route_counts, None
 
     def _capacity(self, assignments: int) -> int | None:
         """Per-expert capacity ceil(capacity_factor * S k / E) in training mode; None where nothing is dropped."""

@@ -31,8 +31,19 @@ def main() -> None:
     parser.add_argument("--tracker", default="lk", help="track-label backend for the action-free videos (lk or sim)")
     parser.add_argument("--work", type=Path, default=REPO / "outputs" / "benchmark", help="data and training runs")
     parser.add_argument("--cells", type=Path, default=REPO / "benchmarks" / "cells", help="one JSON per finished cell")
-    args = parser.parse_args()
-    grid = Grid(work=args.work, cells=args.cells, tracker=args.tracker)
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch threads per training/eval run; on 2 cores two grid processes with --threads 1 "
+                             "finish more cells per hour than one with 2 threads (they share stages through locks)")
+    parser.add_argument("--track_models_only", action="store_true",
+                        help="train only the variants' trajectory models (their telemetry feeds the routing plots)")
+    args = parser.parse_args()  # fmt: skip
+    grid = Grid(work=args.work, cells=args.cells, tracker=args.tracker, threads=args.threads)
+    if args.track_models_only:
+        for suite in args.suite:
+            for variant in args.variants:
+                track_dir, _, _ = grid.track_model(suite, PROFILES[args.profile], variant)
+                print(f"[grid] {suite} {variant}: trajectory model {track_dir}")
+        return
     # Seed-major order: every variant gets its first seed before any gets a third.
     for seed in args.seeds:
         for suite in args.suite:

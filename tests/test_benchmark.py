@@ -1,17 +1,25 @@
-"""The benchmark grid on its toy profile, the report, and the routing pictures."""
+"""The benchmark grid on its toy profile, the report, and the pictures (routing, predicted tracks)."""
 
 import json
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
+import imageio.v3 as iio
 import numpy as np
 import pytest
 import torch
 
-from lerobot_mate.benchmark import PROFILES, Grid
+from lerobot_mate.benchmark import PROFILES, Grid, Suite
 from lerobot_mate.benchmark_report import load_cells, render_report
 from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 from lerobot_mate.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from test_mate_track import tiny_config
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
@@ -32,6 +40,36 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
 
     report = render_report(load_cells(tmp_path / "cells"))
     assert "Table 2 layout" in report and "| mate |" in report and "59.67" in report
+
+    # the cell's policy, rolled out with its predicted tracks drawn: one video per camera and episode
+    policy = tmp_path / "work" / "metaworld_toy" / "cells" / "mate_seed0" / "train" / "checkpoints" / "last"
+    out = tmp_path / "tracks_video"
+    flags = ["--env.type=mwsuite", "--env.task=reach-v3", "--env.image_size=32", "--env.episode_length=6"]
+    subprocess.run([sys.executable, str(REPO / "scripts" / "render_policy_tracks.py"),
+                    f"--policy.path={policy / 'pretrained_model'}", *flags, "--eval.n_episodes=1",
+                    "--eval.batch_size=1", f"--output_dir={out}", "--scale=2"], check=True)  # fmt: skip
+    assert json.loads((out / "render_tracks.json").read_text())["reach-v3_episode0"]["steps"] == 6
+    for camera in ("corner", "gripper"):
+        frames = iio.imread(out / f"reach-v3_episode0_{camera}.mp4")
+        assert frames.shape == (6, 64, 64, 3)
+
+
+def test_grids_side_by_side_record_a_suite_once(tmp_path):
+    """Two grid runs sharing a work folder (benchmarks/run_cpu_grid.sh): one records, the other waits and reuses."""
+    recorded = []
+
+    def record(root, name, tasks, profile):
+        recorded.append(name)
+        time.sleep(0.5)  # long enough for the second grid to reach the same stage
+        for split in ("demos", "videos", "videos_tracks"):
+            (root / f"{name}_{split}" / "meta").mkdir(parents=True)
+            (root / f"{name}_{split}" / "meta" / "info.json").write_text("{}")
+
+    suite = Suite("fake", ("task",), record, env_flags=lambda task, profile: [])
+    grids = [Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None) for _ in range(2)]
+    with ThreadPoolExecutor(2) as pool:
+        paths = list(pool.map(lambda grid: grid.datasets(suite, PROFILES["toy"], suite.tasks), grids))
+    assert recorded == ["fake"] and paths[0] == paths[1]
 
 
 def test_report_without_cells_says_so():

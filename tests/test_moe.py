@@ -102,6 +102,27 @@ def test_matches_reference_equations(sub_tokens):
     torch.testing.assert_close(top.softmax(-1), m.last_routing.weights)
 
 
+@pytest.mark.parametrize("fields", [dict(), dict(router="linear", top_k=1), dict(num_experts=6, top_k=3)])
+def test_inference_all_experts_path_equals_sparse_dispatch(fields):
+    """Eval mode of a multi-modal layer runs every expert with zero gates for the unchosen ones: same output
+    and routing telemetry as the sorted dispatch that training uses."""
+    m = make(False, sub_tokens=8, dim=64, **fields)
+    assert m.infer_all_experts
+    x = inputs(dim=64)
+    with torch.inference_mode():
+        fast, fast_routing = m(x), m.last_routing
+        m.infer_all_experts = False
+        sparse, sparse_routing = m(x), m.last_routing
+    torch.testing.assert_close(fast, sparse, rtol=1e-5, atol=1e-6)
+    assert fast_routing.route_counts == sparse_routing.route_counts == fast_routing.processed_counts
+    assert torch.equal(fast_routing.kept, sparse_routing.kept)
+
+
+def test_all_experts_path_only_where_it_costs_no_more_than_the_dense_ffn():
+    assert MoEFFN(384, MoEConfig()).infer_all_experts  # MATE: E * 4d/h = 2d <= 4d
+    assert not MoEFFN(384, MoEConfig(router="linear", sub_tokens=1)).infer_all_experts  # Switch: 16d > 4d
+
+
 @pytest.mark.parametrize("sub_tokens", [1, 4])
 def test_cosine_routing_ignores_token_scale(sub_tokens):
     """Each token scaled by its own positive constant: cosine routing (indices and weights) is unchanged.
@@ -214,6 +235,12 @@ def test_aux_loss():
     m = make(True, aux_loss_coef=0.0, z_loss_coef=0.0)
     m(x)
     assert m.last_routing.aux_loss.item() == 0.0
+    m = make(False, aux_loss_coef=0.01)
+    m(x)
+    assert m.last_routing.aux_loss > 0  # eval mode with autograd: a validation loss still sees it
+    with torch.inference_mode():
+        m(x)
+    assert m.last_routing.aux_loss.item() == 0.0  # inference: nothing trains on it
 
 
 def test_expert_without_assignments_backward():

@@ -103,6 +103,13 @@ class MATEPolicy(PreTrainedPolicy):
         self._observe(batch)
         return self._decode_history()
 
+    @property
+    def last_predicted_tracks(self) -> Tensor | None:
+        """(B, V, T, N, 2) tracks the trajectory model predicted for the latest observation (cameras in
+        ``config.image_features`` order, coordinates x / width, y / height); None before the first step or
+        without tracks. For drawing them over the frames (``scripts/render_policy_tracks.py``)."""
+        return self._history[-1][2] if self._history else None
+
     def _observe(self, batch: dict[str, Tensor]) -> None:
         """Encodes only the current step; earlier steps' encodings are reused from the history."""
         check_finite(batch)
