@@ -13,7 +13,12 @@ PAPER_TABLE2 = {"baseline": 54.92, "switch_moe": 52.88, "cosine_moe": 53.25, "co
 PAPER_PINGPONG = {"baseline": 76.0, "mate": 85.0}
 TABLE1_ROWS = ("bc", "act", "diffusion", "baseline", "mate")
 TABLE2_ROWS = ("baseline", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate")
-FIGURES = ("routing_load.png", "expert_assignment.png")
+FIGURES = {
+    "routing_load.png": "Fig. 4 layout: route and processed load of the trajectory model over training, without "
+    "(MM-MoE: linear router, tau = 1, no noise) and with (MATE: cosine router, learnable tau, noise) T/N.",
+    "expert_assignment.png": "Share of each modality's sub-token assignments that each expert of MATE's "
+    "trajectory model receives (0.25 = no preference among 4 experts).",
+}
 
 
 def load_cells(cells_dir: str | Path) -> list[dict]:
@@ -51,19 +56,26 @@ def _average(cells: list[dict], suite: str, profile: str, variant: str) -> float
     return float(np.mean(values)) if values else None
 
 
+# The paper's claims per suite: (a, b, op, claim) reads "a op b".
+CLAIMS = {
+    "metaworld": [("mate", "baseline", ">", "MATE beats the dense trajectory-guided baseline (+4.75 in the paper)"),
+                  ("switch_moe", "baseline", "<", "a plain Switch-MoE does worse than the baseline"),
+                  ("baseline", "bc", ">", "trajectory guidance beats plain BC")],
+    "pingpong": [("mate", "baseline", ">", "MATE returns more serves than the dense baseline (85% vs 76% in the paper)")],
+}  # fmt: skip
+
+
 def _orderings(cells: list[dict], suite: str, profile: str) -> list[str]:
-    """The paper's claims, checked on our cells: held, did not hold, or not measured yet."""
-    avg = {v: _average(cells, suite, profile, v) for v in TABLE2_ROWS + ("bc",)}
-    claims = [("mate", "baseline", ">", "MATE beats the dense trajectory-guided baseline (+4.75 in the paper)"),
-              ("switch_moe", "baseline", "<", "a plain Switch-MoE does worse than the baseline"),
-              ("baseline", "bc", ">", "trajectory guidance beats plain BC")]  # fmt: skip
+    """The paper's claims, checked on our cells: held, did not hold, a tie, or not measured yet."""
     lines = []
-    for a, b, op, text in claims:
-        if avg[a] is None or avg[b] is None:
+    for a, b, op, text in CLAIMS[suite]:
+        avg_a, avg_b = _average(cells, suite, profile, a), _average(cells, suite, profile, b)
+        if avg_a is None or avg_b is None:
             lines.append(f"- {text}: not measured yet ({a} or {b} missing).")
             continue
-        held = avg[a] > avg[b] if op == ">" else avg[a] < avg[b]
-        lines.append(f"- {text}: **{'holds' if held else 'does not hold'}** here ({a} {avg[a]:.1f} vs {b} {avg[b]:.1f}).")
+        held = avg_a > avg_b if op == ">" else avg_a < avg_b
+        verdict = "tie" if avg_a == avg_b else "holds" if held else "does not hold"
+        lines.append(f"- {text}: **{verdict}** here ({a} {avg_a:.1f} vs {b} {avg_b:.1f}).")
     return lines
 
 
@@ -88,25 +100,34 @@ def render_report(cells: list[dict], figures_dir: Path | None = None) -> str:
         return "\n".join([*out, "No finished cells yet.", ""])
     for suite, profile in sorted({(c["suite"], c["profile"]["name"]) for c in cells}):
         example = next(c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile)
+        episodes = example["eval_episodes_per_task"]
         out += [f"## {suite}, profile `{profile}`", "",
                 f"Profile: {json.dumps({k: v for k, v in example['profile'].items() if not k.endswith('flags')})}", "",
-                "### Table 1 layout: methods", "", *_table(cells, suite, profile, TABLE1_ROWS, PAPER_TABLE1), "",
-                "### Table 2 layout: routing designs", "", *_table(cells, suite, profile, TABLE2_ROWS, PAPER_TABLE2), "",
-                "### The paper's orderings on this suite", "", *_orderings(cells, suite, profile), ""]  # fmt: skip
+                f"Each seed's per-task rate is over {episodes} episodes: one episode moves it by {100 / episodes:g} points.", ""]  # fmt: skip
+        if suite == "pingpong":
+            rates = {v: _average(cells, suite, profile, v) for v in dict.fromkeys(TABLE1_ROWS + TABLE2_ROWS)}
+            seeds = {v: sum(c["suite"] == suite and c["profile"]["name"] == profile and c["variant"] == v for c in cells) for v in rates}
+            out += ["### Ping-pong return rate", "", "| variant | ours (% of serves) | seeds | paper (real robot, 100 serves) |",
+                    "|---|---|---|---|"]  # fmt: skip
+            out += [f"| {v} | {r:.1f} | {seeds[v]} | {PAPER_PINGPONG.get(v, '')} |" for v, r in rates.items() if r is not None]
+            out.append("")
+        else:
+            out += ["### Table 1 layout: methods", "", *_table(cells, suite, profile, TABLE1_ROWS, PAPER_TABLE1), "",
+                    "### Table 2 layout: routing designs", "", *_table(cells, suite, profile, TABLE2_ROWS, PAPER_TABLE2), ""]  # fmt: skip
+        out += ["### The paper's orderings on this suite", "", *_orderings(cells, suite, profile), ""]
         routing = _routing(cells, suite, profile)
         if routing:
             out += ["### Expert balance of the trajectory models (end of training)", "", *routing, ""]
-        if suite == "pingpong":
-            rates = {v: _average(cells, suite, profile, v) for v in dict.fromkeys(TABLE1_ROWS + TABLE2_ROWS)}
-            out += ["### Ping-pong return rate", "", "| variant | ours (% of serves) | paper (real robot, 100 serves) |",
-                    "|---|---|---|"]  # fmt: skip
-            out += [f"| {v} | {r:.1f} | {PAPER_PINGPONG.get(v, '')} |" for v, r in rates.items() if r is not None]
-            out.append("")
-        out += ["### Machine and command", "", f"- machine: `{json.dumps(example['machine'])}`",
-                f"- command: `{example['command']}`", ""]  # fmt: skip
+        commands = sorted({c["command"] for c in cells if c["suite"] == suite and c["profile"]["name"] == profile})
+        out += ["### Machine and commands", "", f"- machine: `{json.dumps(example['machine'])}`",
+                *[f"- command: `{command}`" for command in commands], ""]  # fmt: skip
     if figures_dir is not None:
-        present = [name for name in FIGURES if (figures_dir / name).is_file()]
-        present += sorted(p.name for p in figures_dir.glob("tracks_*.gif"))  # scripts/render_policy_tracks.py
+        present = {name: caption for name, caption in FIGURES.items() if (figures_dir / name).is_file()}
+        for gif in sorted(figures_dir.glob("tracks_*.gif")):  # scripts/render_policy_tracks.py
+            present[gif.name] = (f"A `mate` policy's rollout ({gif.stem.removeprefix('tracks_')}) with the tracks "
+                                 "its trajectory model predicts at each step drawn over the frame.")  # fmt: skip
         if present:
-            out += ["## Figures", "", *[f"![{name}]({name})" for name in present], ""]
+            out += ["## Figures", ""]
+            for name, caption in present.items():
+                out += [f"![{name}]({name})", "", caption, ""]
     return "\n".join(out)

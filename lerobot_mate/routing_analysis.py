@@ -107,6 +107,9 @@ def plot_expert_share(shares: np.ndarray, out: Path) -> Path:
         ax.set_title(f"MoE layer {i}")
         ax.set_xticks(range(shares.shape[2]), [f"e{e}" for e in range(shares.shape[2])])
         ax.set_yticks(range(len(MODALITIES)), MODALITIES if i == 0 else [""] * len(MODALITIES))
+        for (row, col), share in np.ndenumerate(shares[i]):  # the values: shades alone hide 0.3 vs 0.4
+            ax.text(col, row, f"{share:.2f}", ha="center", va="center", fontsize=7,
+                    color="black" if share > 0.6 else "white")  # fmt: skip
     fig.colorbar(image, ax=axes[0].tolist(), shrink=0.8, label="share of the modality's assignments")
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120, bbox_inches="tight")

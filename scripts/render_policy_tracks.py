@@ -54,7 +54,8 @@ def main(cfg: RenderTracksConfig) -> None:
     cameras = list(policy.config.image_features)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    summary = {}
+    summary_path = out / "render_tracks.json"  # one entry per rendered episode, kept across runs
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     envs = make_env(cfg.env, n_envs=1)
     try:
         for group, task_envs in envs.items():
@@ -84,8 +85,8 @@ def main(cfg: RenderTracksConfig) -> None:
                     print(f"{task} episode {episode}: {'success' if success else 'failure'} in {steps} steps")
     finally:
         close_envs(envs)
-    (out / "render_tracks.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"wrote {len(summary) * len(cameras)} videos to {out}")
+    summary_path.write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"wrote {cfg.eval.n_episodes * len(cameras)} videos to {out}")
 
 
 if __name__ == "__main__":
