@@ -1,7 +1,6 @@
 """Turn benchmark cells into ``benchmarks/RESULTS.md``: the paper's Table 1 and Table 2 layouts."""
 
 import json
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -31,16 +30,13 @@ def _mean_std(values: list[float]) -> str:
     return f"{np.mean(values):.1f} ± {np.std(values):.1f}" if len(values) > 1 else f"{values[0]:.1f}"
 
 
-def _table(cells: list[dict], suite: str, profile: str, rows, paper: dict[str, float]) -> list[str]:
-    chosen = [c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile]
+def _table(chosen: list[dict], rows, paper: dict[str, float]) -> list[str]:
+    """One row per variant of ``rows`` among ``chosen`` (the cells of one suite and profile)."""
     tasks = sorted({t for c in chosen for t in c["per_task_success"]})
-    by_variant = defaultdict(list)
-    for cell in chosen:
-        by_variant[cell["variant"]].append(cell)
     lines = ["| method | " + " | ".join(tasks) + " | average | seeds | train min (track + policy) | paper (LIBERO avg) |",
              "|---|" + "---|" * (len(tasks) + 4)]  # fmt: skip
     for variant in rows:
-        runs = by_variant.get(variant, [])
+        runs = _runs(chosen, variant)
         if not runs:
             continue
         per_task = [_mean_std([r["per_task_success"][t] for r in runs if t in r["per_task_success"]]) for t in tasks]
@@ -51,8 +47,12 @@ def _table(cells: list[dict], suite: str, profile: str, rows, paper: dict[str, f
     return lines
 
 
-def _average(cells: list[dict], suite: str, profile: str, variant: str) -> float | None:
-    values = [c["success"] for c in cells if c["suite"] == suite and c["profile"]["name"] == profile and c["variant"] == variant]
+def _runs(chosen: list[dict], variant: str) -> list[dict]:
+    return [c for c in chosen if c["variant"] == variant]
+
+
+def _average(chosen: list[dict], variant: str) -> float | None:
+    values = [c["success"] for c in _runs(chosen, variant)]
     return float(np.mean(values)) if values else None
 
 
@@ -65,11 +65,11 @@ CLAIMS = {
 }  # fmt: skip
 
 
-def _orderings(cells: list[dict], suite: str, profile: str) -> list[str]:
+def _orderings(chosen: list[dict], suite: str) -> list[str]:
     """The paper's claims, checked on our cells: held, did not hold, a tie, or not measured yet."""
     lines = []
     for a, b, op, text in CLAIMS[suite]:
-        avg_a, avg_b = _average(cells, suite, profile, a), _average(cells, suite, profile, b)
+        avg_a, avg_b = _average(chosen, a), _average(chosen, b)
         if avg_a is None or avg_b is None:
             lines.append(f"- {text}: not measured yet ({a} or {b} missing).")
             continue
@@ -79,12 +79,12 @@ def _orderings(cells: list[dict], suite: str, profile: str) -> list[str]:
     return lines
 
 
-def _routing(cells: list[dict], suite: str, profile: str) -> list[str]:
+def _routing(chosen: list[dict]) -> list[str]:
     lines = ["| variant | route load | processed load |", "|---|---|---|"]
     seen = set()
-    for cell in cells:
+    for cell in chosen:
         key = cell["variant"]
-        if cell["suite"] != suite or cell["profile"]["name"] != profile or key in seen or not cell.get("routing"):
+        if key in seen or not cell.get("routing"):
             continue
         seen.add(key)
         lines.append(f"| {key} | {cell['routing'].get('route_load', float('nan')):.3f} | "
@@ -99,26 +99,27 @@ def render_report(cells: list[dict], figures_dir: Path | None = None) -> str:
     if not cells:
         return "\n".join([*out, "No finished cells yet.", ""])
     for suite, profile in sorted({(c["suite"], c["profile"]["name"]) for c in cells}):
-        example = next(c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile)
+        chosen = [c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile]
+        example = chosen[0]
         episodes = example["eval_episodes_per_task"]
         out += [f"## {suite}, profile `{profile}`", "",
                 f"Profile: {json.dumps({k: v for k, v in example['profile'].items() if not k.endswith('flags')})}", "",
                 f"Each seed's per-task rate is over {episodes} episodes: one episode moves it by {100 / episodes:g} points.", ""]  # fmt: skip
         if suite == "pingpong":
-            rates = {v: _average(cells, suite, profile, v) for v in dict.fromkeys(TABLE1_ROWS + TABLE2_ROWS)}
-            seeds = {v: sum(c["suite"] == suite and c["profile"]["name"] == profile and c["variant"] == v for c in cells) for v in rates}
+            rates = {v: _average(chosen, v) for v in dict.fromkeys(TABLE1_ROWS + TABLE2_ROWS)}
             out += ["### Ping-pong return rate", "", "| variant | ours (% of serves) | seeds | paper (real robot, 100 serves) |",
                     "|---|---|---|---|"]  # fmt: skip
-            out += [f"| {v} | {r:.1f} | {seeds[v]} | {PAPER_PINGPONG.get(v, '')} |" for v, r in rates.items() if r is not None]
+            out += [f"| {v} | {r:.1f} | {len(_runs(chosen, v))} | {PAPER_PINGPONG.get(v, '')} |"
+                    for v, r in rates.items() if r is not None]  # fmt: skip
             out.append("")
         else:
-            out += ["### Table 1 layout: methods", "", *_table(cells, suite, profile, TABLE1_ROWS, PAPER_TABLE1), "",
-                    "### Table 2 layout: routing designs", "", *_table(cells, suite, profile, TABLE2_ROWS, PAPER_TABLE2), ""]  # fmt: skip
-        out += ["### The paper's orderings on this suite", "", *_orderings(cells, suite, profile), ""]
-        routing = _routing(cells, suite, profile)
+            out += ["### Table 1 layout: methods", "", *_table(chosen, TABLE1_ROWS, PAPER_TABLE1), "",
+                    "### Table 2 layout: routing designs", "", *_table(chosen, TABLE2_ROWS, PAPER_TABLE2), ""]  # fmt: skip
+        out += ["### The paper's orderings on this suite", "", *_orderings(chosen, suite), ""]
+        routing = _routing(chosen)
         if routing:
             out += ["### Expert balance of the trajectory models (end of training)", "", *routing, ""]
-        commands = sorted({c["command"] for c in cells if c["suite"] == suite and c["profile"]["name"] == profile})
+        commands = sorted({c["command"] for c in chosen})
         out += ["### Machine and commands", "", f"- machine: `{json.dumps(example['machine'])}`",
                 *[f"- command: `{command}`" for command in commands], ""]  # fmt: skip
     if figures_dir is not None:
