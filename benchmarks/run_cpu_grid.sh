@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The `cpu` grid of benchmarks/RESULTS.md on a 2-core machine: two grid processes side by side, one torch
-# thread each (more cells per hour than one process with two threads). Each rerun skips finished cells and
-# reuses finished stages, so run it again to fill the remaining seeds. Logs: outputs/benchmark/grid_{a,b}.log
+# The `cpu` and `cpu_long` grids of benchmarks/RESULTS.md on a 2-core machine: two grid processes side by
+# side, one torch thread each (more cells per hour than one process with two threads). Each rerun skips
+# finished cells and reuses finished stages, so run it again to fill the remaining seeds.
+# Logs: outputs/benchmark/grid_{a,b,long_a,long_b}.log
 set -euo pipefail
 cd "$(dirname "$0")/.."
 grid=(.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu --threads 1)
@@ -19,6 +20,15 @@ mkdir -p outputs/benchmark
     "${grid[@]}" --suite pingpong --variants baseline mate --seeds 0
     "${grid[@]}" --suite metaworld --variants mate act diffusion --seeds 1 2
 ) >outputs/benchmark/grid_b.log 2>&1 &
+
+wait
+
+# cpu_long: stage 2 trained 4x longer on the same recordings and trajectory models, one seed
+long=(.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu_long --threads 1 --seeds 0)
+(   "${long[@]}" --suite metaworld --variants mate
+    "${long[@]}" --suite pingpong --variants baseline mate
+) >outputs/benchmark/grid_long_a.log 2>&1 &
+"${long[@]}" --suite metaworld --variants bc baseline >outputs/benchmark/grid_long_b.log 2>&1 &
 
 wait
 .venv/bin/python scripts/report_benchmark.py

@@ -15,7 +15,7 @@ import sys
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
@@ -29,7 +29,8 @@ BIN = Path(sys.executable).parent
 @dataclass(frozen=True)
 class Profile:
     """Sizes of one benchmark scale: ``toy`` (tests), ``demo`` (``make demo``: 23 minutes for two variants
-    on 2 cores), ``cpu`` (a cell in 10-20 minutes on one core), ``paper`` (ATM's sizes)."""
+    on 2 cores), ``cpu`` (a cell in 10-20 minutes on one core), ``cpu_long`` (``cpu`` with 4x the policy
+    steps), ``paper`` (ATM's sizes)."""
 
     name: str
     n_demos: int
@@ -45,11 +46,32 @@ class Profile:
     act_flags: tuple[str, ...] = ()
     diffusion_flags: tuple[str, ...] = ()
     tasks: dict[str, tuple[str, ...]] = field(default_factory=dict)  # suite -> tasks; default: the suite's
+    stage1_from: str | None = None  # a profile whose datasets and trajectory models this one reuses
+
+    @property
+    def stage1_name(self) -> str:
+        """The profile whose data folder and trajectory models this one uses."""
+        return self.stage1_from or self.name
 
 
 def _flags(prefix: str, **values) -> tuple[str, ...]:
     return tuple(f"--policy.{prefix}{key}={value}" for key, value in values.items())
 
+
+CPU = Profile(
+    name="cpu", n_demos=10, n_videos=20, image_size=64, episode_length=150, eval_episodes=5,
+    track_steps=400, policy_steps=400, batch_size=16,
+    track_flags=_flags("track_transformer.", dim=128, depth=4, heads=4, dim_head=32, ffn_hidden_dim=512,
+                       image_size=64, patch_size=8),
+    policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=2, spatial_depth=2, temporal_depth=2,
+                        head_hidden_dim=256),
+    # LeRobot's learning-rate defaults suit 100k-step runs: ACT's 1e-5 (and no warm-up) barely moves a
+    # randomly initialised backbone in 400 steps, and diffusion's 500 warm-up steps would outlast the run.
+    act_flags=_flags("", dim_model=256, n_heads=4, dim_feedforward=1024, chunk_size=20, n_action_steps=20,
+                     optimizer_lr=1e-4, optimizer_lr_backbone=1e-4),
+    diffusion_flags=_flags("", down_dims="[64,128,256]", num_inference_steps=10, horizon=16, n_action_steps=8,
+                           scheduler_warmup_steps=40),
+)  # fmt: skip
 
 PROFILES = {
     "toy": Profile(
@@ -74,20 +96,10 @@ PROFILES = {
         policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=2, spatial_depth=2, temporal_depth=2,
                             head_hidden_dim=256),
     ),
-    "cpu": Profile(
-        name="cpu", n_demos=10, n_videos=20, image_size=64, episode_length=150, eval_episodes=5,
-        track_steps=400, policy_steps=400, batch_size=16,
-        track_flags=_flags("track_transformer.", dim=128, depth=4, heads=4, dim_head=32, ffn_hidden_dim=512,
-                           image_size=64, patch_size=8),
-        policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=2, spatial_depth=2, temporal_depth=2,
-                            head_hidden_dim=256),
-        # LeRobot's learning-rate defaults suit 100k-step runs: ACT's 1e-5 (and no warm-up) barely moves a
-        # randomly initialised backbone in 400 steps, and diffusion's 500 warm-up steps would outlast the run.
-        act_flags=_flags("", dim_model=256, n_heads=4, dim_feedforward=1024, chunk_size=20, n_action_steps=20,
-                         optimizer_lr=1e-4, optimizer_lr_backbone=1e-4),
-        diffusion_flags=_flags("", down_dims="[64,128,256]", num_inference_steps=10, horizon=16, n_action_steps=8,
-                               scheduler_warmup_steps=40),
-    ),
+    "cpu": CPU,
+    # Same data and trajectory models as cpu, 4x the policy steps: does guidance pay off once stage 2 has
+    # trained longer?
+    "cpu_long": replace(CPU, name="cpu_long", policy_steps=1600, stage1_from="cpu"),
     "paper": Profile(
         name="paper", n_demos=10, n_videos=50, image_size=128, episode_length=500, eval_episodes=20,
         track_steps=100_000, policy_steps=50_000, batch_size=128,
@@ -236,7 +248,7 @@ class Grid:
         from lerobot_mate.tracks import annotate_dataset
         from lerobot_mate.tracks.config import TrackLabelConfig
 
-        root = self.work / f"{suite.name}_{profile.name}" / "data"
+        root = self.work / f"{suite.name}_{profile.stage1_name}" / "data"
         name = suite.name
         demos, videos, labelled = root / f"{name}_demos", root / f"{name}_videos", root / f"{name}_videos_tracks"
         with _exclusive(root):
@@ -249,7 +261,7 @@ class Grid:
         return demos, labelled
 
     def track_model_dir(self, suite: Suite, profile: Profile, preset: str) -> Path:
-        return self.work / f"{suite.name}_{profile.name}" / "track_models" / preset
+        return self.work / f"{suite.name}_{profile.stage1_name}" / "track_models" / preset
 
     def train_track_model(self, suite: Suite, profile: Profile, preset: str, videos: Path) -> tuple[Path, float]:
         out = self.track_model_dir(suite, profile, preset)

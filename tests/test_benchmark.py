@@ -5,6 +5,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -54,22 +55,40 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
         assert frames.shape == (6, 64, 64, 3)
 
 
-def test_grids_side_by_side_record_a_suite_once(tmp_path):
-    """Two grid runs sharing a work folder (benchmarks/run_cpu_grid.sh): one records, the other waits and reuses."""
-    recorded = []
+def fake_suite(recorded: list[str], seconds: float = 0.0) -> Suite:
+    """A suite whose recording writes empty datasets in ``seconds`` and notes the recording profile's name."""
 
     def record(root, name, tasks, profile):
-        recorded.append(name)
-        time.sleep(0.5)  # long enough for the second grid to reach the same stage
+        recorded.append(profile.name)
+        time.sleep(seconds)
         for split in ("demos", "videos", "videos_tracks"):
             (root / f"{name}_{split}" / "meta").mkdir(parents=True)
             (root / f"{name}_{split}" / "meta" / "info.json").write_text("{}")
 
-    suite = Suite("fake", ("task",), record, env_flags=lambda task, profile: [])
+    return Suite("fake", ("task",), record, env_flags=lambda task, profile: [])
+
+
+def test_grids_side_by_side_record_a_suite_once(tmp_path):
+    """Two grid runs sharing a work folder (benchmarks/run_cpu_grid.sh): one records, the other waits and reuses."""
+    recorded = []
+    suite = fake_suite(recorded, seconds=0.5)  # long enough for the second grid to reach the same stage
     grids = [Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None) for _ in range(2)]
     with ThreadPoolExecutor(2) as pool:
         paths = list(pool.map(lambda grid: grid.datasets(suite, PROFILES["toy"], suite.tasks), grids))
-    assert recorded == ["fake"] and paths[0] == paths[1]
+    assert recorded == ["toy"] and paths[0] == paths[1]
+
+
+def test_longer_profile_reuses_the_stage1_of_its_source_profile(tmp_path):
+    """cpu_long trains stage 2 longer on cpu's recordings and trajectory models instead of making its own."""
+    assert PROFILES["cpu_long"].stage1_name == "cpu" and PROFILES["cpu_long"].policy_steps > PROFILES["cpu"].policy_steps
+    recorded = []
+    suite = fake_suite(recorded)
+    grid = Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None)
+    toy_long = replace(PROFILES["toy"], name="toy_long", stage1_from="toy")
+    assert grid.datasets(suite, PROFILES["toy"], suite.tasks) == grid.datasets(suite, toy_long, suite.tasks)
+    assert recorded == ["toy"]
+    assert grid.track_model_dir(suite, toy_long, "mate") == grid.track_model_dir(suite, PROFILES["toy"], "mate")
+    assert grid.cell_path("fake", "toy_long", "mate", 0) != grid.cell_path("fake", "toy", "mate", 0)
 
 
 def test_report_without_cells_says_so():
