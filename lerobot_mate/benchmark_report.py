@@ -75,8 +75,16 @@ def _orderings(chosen: list[dict], suite: str) -> list[str]:
             continue
         held = avg_a > avg_b if op == ">" else avg_a < avg_b
         verdict = "tie" if avg_a == avg_b else "holds" if held else "does not hold"
-        lines.append(f"- {text}: **{verdict}** here ({a} {avg_a:.1f} vs {b} {avg_b:.1f}).")
+        line = f"- {text}: **{verdict}** here ({a} {avg_a:.1f} vs {b} {avg_b:.1f})"
+        spread = max(_std(chosen, a), _std(chosen, b))
+        if avg_a != avg_b and abs(avg_a - avg_b) <= spread:  # one seed more could flip it
+            line += f", but the gap is within the seed spread (std up to {spread:.1f})"
+        lines.append(line + ".")
     return lines
+
+
+def _std(chosen: list[dict], variant: str) -> float:
+    return float(np.std([c["success"] for c in _runs(chosen, variant)]))
 
 
 def _routing(chosen: list[dict]) -> list[str]:

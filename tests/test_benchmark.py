@@ -80,7 +80,8 @@ def test_grids_side_by_side_record_a_suite_once(tmp_path):
 
 def test_longer_profile_reuses_the_stage1_of_its_source_profile(tmp_path):
     """cpu_long trains stage 2 longer on cpu's recordings and trajectory models instead of making its own."""
-    assert PROFILES["cpu_long"].stage1_name == "cpu" and PROFILES["cpu_long"].policy_steps > PROFILES["cpu"].policy_steps
+    cpu, cpu_long = PROFILES["cpu"], PROFILES["cpu_long"]
+    assert cpu_long.stage1_name == "cpu" and cpu_long.policy_steps > cpu.policy_steps
     recorded = []
     suite = fake_suite(recorded)
     grid = Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None)
@@ -89,6 +90,26 @@ def test_longer_profile_reuses_the_stage1_of_its_source_profile(tmp_path):
     assert recorded == ["toy"]
     assert grid.track_model_dir(suite, toy_long, "mate") == grid.track_model_dir(suite, PROFILES["toy"], "mate")
     assert grid.cell_path("fake", "toy_long", "mate", 0) != grid.cell_path("fake", "toy", "mate", 0)
+
+
+def cell(variant: str, seed: int, success: float) -> dict:
+    """A finished MetaWorld cell with the fields the report reads."""
+    return {
+        "suite": "metaworld", "profile": {"name": "cpu"}, "variant": variant, "seed": seed,
+        "per_task_success": {"reach-v3": success}, "success": success, "eval_episodes_per_task": 5,
+        "train_seconds": {"track_model": 60.0, "policy": 60.0}, "routing": {}, "machine": {}, "command": "grid",
+    }  # fmt: skip
+
+
+def test_report_says_when_an_ordering_is_within_the_seed_spread():
+    def report(mate: tuple[float, float], baseline: tuple[float, float]) -> str:
+        return render_report([*(cell("mate", s, v) for s, v in enumerate(mate)),
+                              *(cell("baseline", s, v) for s, v in enumerate(baseline))])  # fmt: skip
+
+    close = report(mate=(8.0, 16.0), baseline=(4.0, 12.0))
+    assert ("**holds** here (mate 12.0 vs baseline 8.0), but the gap is within the seed spread "
+            "(std up to 4.0).") in close  # fmt: skip
+    assert "**holds** here (mate 31.0 vs baseline 1.0)." in report(mate=(30.0, 32.0), baseline=(0.0, 2.0))
 
 
 def test_report_without_cells_says_so():
