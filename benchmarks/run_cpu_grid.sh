@@ -23,12 +23,13 @@ mkdir -p outputs/benchmark
 
 wait
 
-# cpu_long: stage 2 trained 4x longer on the same recordings and trajectory models, one seed
-long=(.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu_long --threads 1 --seeds 0)
-(   "${long[@]}" --suite metaworld --variants mate
-    "${long[@]}" --suite pingpong --variants baseline mate
+# cpu_long: stage 2 trained 4x longer on the same recordings and trajectory models
+long=(.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu_long --threads 1)
+(   "${long[@]}" --suite metaworld --variants mate --seeds 0
+    "${long[@]}" --suite pingpong --variants baseline mate --seeds 0
+    "${long[@]}" --suite metaworld --variants mate --seeds 1
 ) >outputs/benchmark/grid_long_a.log 2>&1 &
-"${long[@]}" --suite metaworld --variants bc baseline >outputs/benchmark/grid_long_b.log 2>&1 &
+"${long[@]}" --suite metaworld --variants bc baseline --seeds 0 1 >outputs/benchmark/grid_long_b.log 2>&1 &
 
 wait
 .venv/bin/python scripts/report_benchmark.py

@@ -100,6 +100,30 @@ def _routing(chosen: list[dict]) -> list[str]:
     return lines if len(lines) > 2 else []
 
 
+def _budgets(cells: list[dict]) -> list[str]:
+    """Per suite run at several profiles: each variant's success at every budget, over the seeds it has at all
+    of them (a paired comparison: seed-to-seed spread is as large as the effects here)."""
+    out = []
+    for suite in sorted({c["suite"] for c in cells}):
+        in_suite = [c for c in cells if c["suite"] == suite]
+        profiles = {c["profile"]["name"]: c["profile"]["policy_steps"] for c in in_suite}
+        if len(profiles) < 2:
+            continue
+        names = sorted(profiles, key=lambda name: (profiles[name], name))
+        rows = []
+        for variant in dict.fromkeys(TABLE1_ROWS + TABLE2_ROWS):
+            success = {(c["profile"]["name"], c["seed"]): c["success"] for c in in_suite if c["variant"] == variant}
+            seeds = sorted(set.intersection(*({s for n, s in success if n == name} for name in names)))
+            if seeds:
+                means = [_mean_std([success[name, seed] for seed in seeds]) for name in names]
+                rows.append(f"| {variant} | " + " | ".join(means) + f" | {', '.join(map(str, seeds))} |")
+        if rows:
+            header = " | ".join(f"`{name}` ({profiles[name]} policy steps)" for name in names)
+            out += [f"## {suite}: the same variants and seeds at each training budget", "",
+                    f"| variant | {header} | seeds |", "|---|" + "---|" * (len(names) + 1), *rows, ""]  # fmt: skip
+    return out
+
+
 def render_report(cells: list[dict], figures_dir: Path | None = None) -> str:
     out = ["# Few-demo benchmark results", "",
            "Success rates in % (mean ± std over seeds) from `scripts/benchmark_fewdemo.py`; the paper's LIBERO averages "
@@ -130,6 +154,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None) -> str:
         commands = sorted({c["command"] for c in chosen})
         out += ["### Machine and commands", "", f"- machine: `{json.dumps(example['machine'])}`",
                 *[f"- command: `{command}`" for command in commands], ""]  # fmt: skip
+    out += _budgets(cells)
     if figures_dir is not None:
         present = {name: caption for name, caption in FIGURES.items() if (figures_dir / name).is_file()}
         for gif in sorted(figures_dir.glob("tracks_*.gif")):  # scripts/render_policy_tracks.py

@@ -92,10 +92,11 @@ def test_longer_profile_reuses_the_stage1_of_its_source_profile(tmp_path):
     assert grid.cell_path("fake", "toy_long", "mate", 0) != grid.cell_path("fake", "toy", "mate", 0)
 
 
-def cell(variant: str, seed: int, success: float) -> dict:
+def cell(variant: str, seed: int, success: float, profile: str = "cpu", policy_steps: int = 400) -> dict:
     """A finished MetaWorld cell with the fields the report reads."""
     return {
-        "suite": "metaworld", "profile": {"name": "cpu"}, "variant": variant, "seed": seed,
+        "suite": "metaworld", "profile": {"name": profile, "policy_steps": policy_steps}, "variant": variant,
+        "seed": seed,
         "per_task_success": {"reach-v3": success}, "success": success, "eval_episodes_per_task": 5,
         "train_seconds": {"track_model": 60.0, "policy": 60.0}, "routing": {}, "machine": {}, "command": "grid",
     }  # fmt: skip
@@ -110,6 +111,15 @@ def test_report_says_when_an_ordering_is_within_the_seed_spread():
     assert ("**holds** here (mate 12.0 vs baseline 8.0), but the gap is within the seed spread "
             "(std up to 4.0).") in close  # fmt: skip
     assert "**holds** here (mate 31.0 vs baseline 1.0)." in report(mate=(30.0, 32.0), baseline=(0.0, 2.0))
+
+
+def test_report_compares_budgets_over_the_seeds_run_at_each():
+    long = {"profile": "cpu_long", "policy_steps": 1600}
+    cells = [cell("bc", 0, 20.0), cell("bc", 1, 40.0), cell("bc", 0, 30.0, **long), cell("mate", 0, 10.0)]
+    report = render_report(cells)
+    assert "| variant | `cpu` (400 policy steps) | `cpu_long` (1600 policy steps) | seeds |" in report
+    assert "| bc | 20.0 | 30.0 | 0 |" in report  # seed 1 ran at one budget only
+    assert "| mate | 10.0 |" not in report.split("each training budget")[1]
 
 
 def test_report_without_cells_says_so():
