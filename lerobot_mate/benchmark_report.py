@@ -77,7 +77,9 @@ def _orderings(chosen: list[dict], suite: str) -> list[str]:
         verdict = "tie" if avg_a == avg_b else "holds" if held else "does not hold"
         line = f"- {text}: **{verdict}** here ({a} {avg_a:.1f} vs {b} {avg_b:.1f})"
         spread = max(_std(chosen, a), _std(chosen, b))
-        if avg_a != avg_b and abs(avg_a - avg_b) <= spread:  # one seed more could flip it
+        if min(len(_runs(chosen, a)), len(_runs(chosen, b))) < 2:
+            line += "; one seed: no seed spread to weigh the gap against"
+        elif avg_a != avg_b and abs(avg_a - avg_b) <= spread:  # one seed more could flip it
             line += f", but the gap is within the seed spread (std up to {spread:.1f})"
         lines.append(line + ".")
     return lines

@@ -111,6 +111,7 @@ def test_report_says_when_an_ordering_is_within_the_seed_spread():
     assert ("**holds** here (mate 12.0 vs baseline 8.0), but the gap is within the seed spread "
             "(std up to 4.0).") in close  # fmt: skip
     assert "**holds** here (mate 31.0 vs baseline 1.0)." in report(mate=(30.0, 32.0), baseline=(0.0, 2.0))
+    assert "(mate 30.0 vs baseline 1.0); one seed: no seed spread" in report(mate=(30.0,), baseline=(0.0, 2.0))
 
 
 def test_report_compares_budgets_over_the_seeds_run_at_each():
