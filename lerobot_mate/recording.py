@@ -295,3 +295,11 @@ def _quiet_video_encoding():
     finally:
         if bars:
             datasets_logging.enable_progress_bar()
+
+
+def describe_datasets(datasets: dict[str, LeRobotDataset]) -> str:
+    """One line per written dataset: split, folder, episode and frame counts (the recording scripts' summary)."""
+    return "\n".join(
+        f"{split}: {ds.root} ({ds.meta.total_episodes} episodes, {ds.meta.total_frames} frames)"
+        for split, ds in datasets.items()
+    )

@@ -1,6 +1,10 @@
 """Recording expert rollouts as LeRobotDatasets: the tiny MetaWorld suite, determinism, overwrite safety."""
 
 import functools
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +20,7 @@ from lerobot_mate.recording import (
     rollout,
 )
 
+REPO = Path(__file__).resolve().parents[1]
 TASK = "button-press-v3"
 make_env = functools.partial(MWSuiteEnv, image_size=64, n_ground_truth_points=16)
 
@@ -78,3 +83,22 @@ def test_rollouts_are_deterministic():
     assert not np.array_equal(
         first.frames[0]["observation.images.corner"], other.frames[0]["observation.images.corner"]
     )
+
+
+@pytest.mark.parametrize(
+    "script, flags",
+    [
+        ("make_metaworld_dataset.py", ["--tasks", "reach-v3", "--image_size", "32", "--n_ground_truth_points", "0"]),
+        ("make_pingpong_dataset.py", ["--image_size", "32"]),
+    ],
+)
+def test_recording_scripts_write_and_summarise_the_datasets(tmp_path, script, flags):
+    """The README's dataset commands, end to end: one demo, no videos."""
+    done = subprocess.run(
+        [sys.executable, str(REPO / "scripts" / script), f"--root={tmp_path}", "--name=cli",
+         "--n_demos=1", "--n_videos=0", *flags],
+        capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"},
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"demos: {tmp_path / 'cli_demos'} (1 episodes," in done.stdout
+    assert (tmp_path / "cli_demos" / "meta" / "info.json").is_file()
