@@ -53,6 +53,10 @@ class Profile:
         """The profile whose data folder and trajectory models this one uses."""
         return self.stage1_from or self.name
 
+    def tasks_of(self, suite: "Suite") -> tuple[str, ...]:
+        """The tasks of ``suite`` this profile runs: its own selection, else all of the suite's."""
+        return self.tasks.get(suite.name, suite.tasks)
+
 
 def _flags(prefix: str, **values) -> tuple[str, ...]:
     return tuple(f"--policy.{prefix}{key}={value}" for key, value in values.items())
@@ -208,9 +212,9 @@ class Grid:
             self.log(f"[grid] {path.name}: done, skipped")
             return json.loads(path.read_text())
         suite, variant = _suites()[suite_name], VARIANTS[variant_name]
-        tasks = profile.tasks.get(suite.name, suite.tasks)
+        tasks = profile.tasks_of(suite)
         started = time.perf_counter()
-        demos, _ = self.datasets(suite, profile, tasks)
+        demos, _ = self.datasets(suite, profile)
         track_dir, track_seconds, routing = self.track_model(suite_name, profile, variant_name)
         cell_dir = self.work / f"{suite.name}_{profile.name}" / "cells" / f"{variant.name}_seed{seed}"
         flags = variant.policy_flags(profile)
@@ -239,17 +243,17 @@ class Grid:
         suite, preset = _suites()[suite_name], VARIANTS[variant_name].track_preset
         if preset is None:
             return None, 0.0, {}
-        _, videos = self.datasets(suite, profile, profile.tasks.get(suite.name, suite.tasks))
+        _, videos = self.datasets(suite, profile)
         track_dir, seconds = self.train_track_model(suite, profile, preset, videos)
         return track_dir, seconds, final_routing(self.track_model_dir(suite, profile, preset) / "telemetry.jsonl")
 
-    def datasets(self, suite: Suite, profile: Profile, tasks) -> tuple[Path, Path]:
-        """Demos and track-labelled videos of the suite at this profile; recorded once."""
+    def datasets(self, suite: Suite, profile: Profile) -> tuple[Path, Path]:
+        """Demos and track-labelled videos of the suite's tasks at this profile; recorded once."""
         from lerobot_mate.tracks import annotate_dataset
         from lerobot_mate.tracks.config import TrackLabelConfig
 
         root = self.work / f"{suite.name}_{profile.stage1_name}" / "data"
-        name = suite.name
+        name, tasks = suite.name, profile.tasks_of(suite)
         demos, videos, labelled = root / f"{name}_demos", root / f"{name}_videos", root / f"{name}_videos_tracks"
         with _exclusive(root):
             if not (demos / "meta" / "info.json").is_file() or not (videos / "meta" / "info.json").is_file():

@@ -51,8 +51,12 @@ def _runs(chosen: list[dict], variant: str) -> list[dict]:
     return [c for c in chosen if c["variant"] == variant]
 
 
+def _successes(chosen: list[dict], variant: str) -> list[float]:
+    return [c["success"] for c in _runs(chosen, variant)]
+
+
 def _average(chosen: list[dict], variant: str) -> float | None:
-    values = [c["success"] for c in _runs(chosen, variant)]
+    values = _successes(chosen, variant)
     return float(np.mean(values)) if values else None
 
 
@@ -69,24 +73,21 @@ def _orderings(chosen: list[dict], suite: str) -> list[str]:
     """The paper's claims, checked on our cells: held, did not hold, a tie, or not measured yet."""
     lines = []
     for a, b, op, text in CLAIMS[suite]:
-        avg_a, avg_b = _average(chosen, a), _average(chosen, b)
-        if avg_a is None or avg_b is None:
+        runs_a, runs_b = _successes(chosen, a), _successes(chosen, b)
+        if not runs_a or not runs_b:
             lines.append(f"- {text}: not measured yet ({a} or {b} missing).")
             continue
+        avg_a, avg_b = float(np.mean(runs_a)), float(np.mean(runs_b))
         held = avg_a > avg_b if op == ">" else avg_a < avg_b
         verdict = "tie" if avg_a == avg_b else "holds" if held else "does not hold"
         line = f"- {text}: **{verdict}** here ({a} {avg_a:.1f} vs {b} {avg_b:.1f})"
-        spread = max(_std(chosen, a), _std(chosen, b))
-        if min(len(_runs(chosen, a)), len(_runs(chosen, b))) < 2:
+        spread = max(np.std(runs_a), np.std(runs_b))
+        if min(len(runs_a), len(runs_b)) < 2:
             line += "; one seed: no seed spread to weigh the gap against"
         elif avg_a != avg_b and abs(avg_a - avg_b) <= spread:  # one seed more could flip it
             line += f", but the gap is within the seed spread (std up to {spread:.1f})"
         lines.append(line + ".")
     return lines
-
-
-def _std(chosen: list[dict], variant: str) -> float:
-    return float(np.std([c["success"] for c in _runs(chosen, variant)]))
 
 
 def _routing(chosen: list[dict]) -> list[str]:

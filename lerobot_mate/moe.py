@@ -63,8 +63,9 @@ the same output to float rounding, without the sort, gathers and scatters that d
 latency. It does so when that costs no more FLOPs than the dense FFN would (``E * hidden <= 4 * dim``, true
 for the multi-modal rows) and the (S, E * hidden) activations stay within ``ALL_EXPERTS_MAX_ELEMENTS``
 (measured on 2 CPU cores, MATE's layer at 193 tokens: 0.9 vs 1.3 ms at d = 128, one sample; 3.2 vs 2.5 ms
-at d = 384, where the activations no longer stay in cache). ``last_routing`` is telemetry, detached, except ``aux_loss``; ``expert_index`` (B, L, h, k) is
-enough to count which experts any labelling of the tokens (e.g. by modality) goes to.
+at d = 384, where the activations no longer stay in cache). ``last_routing`` is telemetry, detached,
+except ``aux_loss``; ``expert_index`` (B, L, h, k) is enough to count which experts any labelling of the
+tokens (e.g. by modality) goes to.
 """
 
 from __future__ import annotations

@@ -183,6 +183,23 @@ def save_episode(dataset: LeRobotDataset, episode: Episode) -> None:
         np.savez(path, **arrays)
 
 
+@contextlib.contextmanager
+def _quiet_video_encoding():
+    """Keep the console to the recording's own progress bar: SVT-AV1 and HF datasets otherwise print about
+    40 lines per saved episode (the encoder's banner twice, a progress bar per parquet write)."""
+    from datasets.utils import logging as datasets_logging
+
+    os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 reads it when each encoder starts: errors only
+    bars = datasets_logging.is_progress_bar_enabled()
+    datasets_logging.disable_progress_bar()
+    try:
+        yield
+    finally:
+        if bars:
+            datasets_logging.enable_progress_bar()
+
+
+@_quiet_video_encoding()
 def record_expert_datasets(
     make_env: Callable[[str], gym.Env],
     make_expert: Callable[[gym.Env], Policy],
@@ -231,70 +248,53 @@ def record_expert_datasets(
         prepare_output_dir(path, overwrite)
 
     datasets: dict[str, LeRobotDataset] = {}
-    with _quiet_video_encoding():
-        progress = tqdm(total=len(tasks) * (n_demos + n_videos), desc="recording episodes", unit="ep")
-        try:
-            for task in tasks:
-                env = make_env(task)
-                try:
-                    policy = make_expert(env)
-                    task_string = getattr(env.unwrapped, "task_description", task)
-                    for split in wanted:
-                        with_actions = split == "demos"
-                        if split not in datasets:
-                            datasets[split] = LeRobotDataset.create(
-                                repo_id=f"local/{name}_{split}",
-                                fps=fps or env.unwrapped.metadata["render_fps"],
-                                features=dataset_features(env, with_actions),
-                                root=paths[split],
-                                robot_type=robot_type,
-                                use_videos=True,
-                                vcodec=vcodec,
-                            )
-                        kept = attempt = 0
-                        while kept < wanted[split]:
-                            if attempt >= max_attempts_per_episode * wanted[split]:
-                                raise RuntimeError(
-                                    f"The expert of task {task!r} succeeded in only {kept} of {attempt} {split} "
-                                    f"rollouts (action_noise={action_noise}); lower the noise or drop the task."
-                                )
-                            episode = rollout(
-                                env,
-                                policy,
-                                episode_seed(seed, task, split, attempt),
-                                action_noise,
-                                task_string,
-                                with_actions,
-                            )
-                            attempt += 1
-                            if episode.success:
-                                save_episode(datasets[split], episode)
-                                kept += 1
-                                progress.update()
-                            progress.set_postfix(task=task, split=split, failed=attempt - kept)
-                finally:
-                    env.close()
-        finally:
-            progress.close()
-            for dataset in datasets.values():
-                dataset.finalize()
-    return datasets
-
-
-@contextlib.contextmanager
-def _quiet_video_encoding():
-    """Keep the console to the recording's own progress bar: SVT-AV1 and HF datasets otherwise print about
-    40 lines per saved episode (the encoder's banner twice, a progress bar per parquet write)."""
-    from datasets.utils import logging as datasets_logging
-
-    os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 reads it when each encoder starts: errors only
-    bars = datasets_logging.is_progress_bar_enabled()
-    datasets_logging.disable_progress_bar()
+    progress = tqdm(total=len(tasks) * (n_demos + n_videos), desc="recording episodes", unit="ep")
     try:
-        yield
+        for task in tasks:
+            env = make_env(task)
+            try:
+                policy = make_expert(env)
+                task_string = getattr(env.unwrapped, "task_description", task)
+                for split in wanted:
+                    with_actions = split == "demos"
+                    if split not in datasets:
+                        datasets[split] = LeRobotDataset.create(
+                            repo_id=f"local/{name}_{split}",
+                            fps=fps or env.unwrapped.metadata["render_fps"],
+                            features=dataset_features(env, with_actions),
+                            root=paths[split],
+                            robot_type=robot_type,
+                            use_videos=True,
+                            vcodec=vcodec,
+                        )
+                    kept = attempt = 0
+                    while kept < wanted[split]:
+                        if attempt >= max_attempts_per_episode * wanted[split]:
+                            raise RuntimeError(
+                                f"The expert of task {task!r} succeeded in only {kept} of {attempt} {split} "
+                                f"rollouts (action_noise={action_noise}); lower the noise or drop the task."
+                            )
+                        episode = rollout(
+                            env,
+                            policy,
+                            episode_seed(seed, task, split, attempt),
+                            action_noise,
+                            task_string,
+                            with_actions,
+                        )
+                        attempt += 1
+                        if episode.success:
+                            save_episode(datasets[split], episode)
+                            kept += 1
+                            progress.update()
+                        progress.set_postfix(task=task, split=split, failed=attempt - kept)
+            finally:
+                env.close()
     finally:
-        if bars:
-            datasets_logging.enable_progress_bar()
+        progress.close()
+        for dataset in datasets.values():
+            dataset.finalize()
+    return datasets
 
 
 def describe_datasets(datasets: dict[str, LeRobotDataset]) -> str:

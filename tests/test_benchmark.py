@@ -74,7 +74,7 @@ def test_grids_side_by_side_record_a_suite_once(tmp_path):
     suite = fake_suite(recorded, seconds=0.5)  # long enough for the second grid to reach the same stage
     grids = [Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None) for _ in range(2)]
     with ThreadPoolExecutor(2) as pool:
-        paths = list(pool.map(lambda grid: grid.datasets(suite, PROFILES["toy"], suite.tasks), grids))
+        paths = list(pool.map(lambda grid: grid.datasets(suite, PROFILES["toy"]), grids))
     assert recorded == ["toy"] and paths[0] == paths[1]
 
 
@@ -86,7 +86,7 @@ def test_longer_profile_reuses_the_stage1_of_its_source_profile(tmp_path):
     suite = fake_suite(recorded)
     grid = Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None)
     toy_long = replace(PROFILES["toy"], name="toy_long", stage1_from="toy")
-    assert grid.datasets(suite, PROFILES["toy"], suite.tasks) == grid.datasets(suite, toy_long, suite.tasks)
+    assert grid.datasets(suite, PROFILES["toy"]) == grid.datasets(suite, toy_long)
     assert recorded == ["toy"]
     assert grid.track_model_dir(suite, toy_long, "mate") == grid.track_model_dir(suite, PROFILES["toy"], "mate")
     assert grid.cell_path("fake", "toy_long", "mate", 0) != grid.cell_path("fake", "toy", "mate", 0)
