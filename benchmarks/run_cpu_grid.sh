@@ -27,9 +27,9 @@ wait
 long=(.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu_long --threads 1)
 (   "${long[@]}" --suite metaworld --variants mate --seeds 0
     "${long[@]}" --suite pingpong --variants baseline mate --seeds 0
-    "${long[@]}" --suite metaworld --variants mate --seeds 1
+    "${long[@]}" --suite metaworld --variants mate --seeds 1 2
 ) >outputs/benchmark/grid_long_a.log 2>&1 &
-"${long[@]}" --suite metaworld --variants bc baseline --seeds 0 1 >outputs/benchmark/grid_long_b.log 2>&1 &
+"${long[@]}" --suite metaworld --variants bc baseline --seeds 0 1 2 >outputs/benchmark/grid_long_b.log 2>&1 &
 
 wait
 .venv/bin/python scripts/report_benchmark.py
