@@ -2,15 +2,15 @@
 
 Importing this package registers everything LeRobot's CLIs look up by name: the ``mate_track`` and
 ``mate`` policy configs and their processor steps, the project's env configs and gym ids, and the
-Z1 robot config. LeRobot imports it through the ``lerobot_policy_mate`` discovery shim.
+Z1 robot config. LeRobot imports it through the ``lerobot_policy_mate`` discovery shim, for every CLI
+call once the plugin is installed, so registration imports no simulator, MetaWorld, OpenCV or robot
+SDK: those load when an env or robot is made.
 """
 
-from lerobot_mate import compat  # noqa: F401  (must run before LeRobot reads its video backend default)
+from lerobot_mate import video_decoding_fallback  # noqa: F401, I001  (first: patches LeRobot's video decoding before any use)
 from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig  # noqa: F401
 from lerobot_mate.policies.mate_track.processor_mate_track import make_mate_track_pre_post_processors  # noqa: F401
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig  # noqa: F401
 from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors  # noqa: F401
-# registrations: envs and robots
-from lerobot_mate import envs  # noqa: F401  (mwsuite EnvConfig and gym_mwsuite/<task> ids)
-from lerobot_mate.envs import pingpong  # noqa: F401  (pingpong EnvConfig and lerobot_mate/PingPong-v0)
+from lerobot_mate import envs  # noqa: F401  (mwsuite and pingpong EnvConfigs and their gym ids)
 from lerobot_mate import robots  # noqa: F401  (z1_gantry RobotConfig)

@@ -8,8 +8,8 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F  # noqa: N812
-from lerobot.configs.types import FeatureType, PipelineFeatureType, PolicyFeature
 from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.types import FeatureType, PipelineFeatureType, PolicyFeature
 from lerobot.processor import (
     AddBatchDimensionProcessorStep,
     DeviceProcessorStep,
@@ -24,9 +24,15 @@ from lerobot.processor import (
 )
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 from lerobot.processor.core import TransitionKey
-from lerobot.utils.constants import OBS_IMAGE, OBS_IMAGES, POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
+from lerobot.utils.constants import (
+    OBS_IMAGE,
+    OBS_IMAGES,
+    POLICY_POSTPROCESSOR_DEFAULT_NAME,
+    POLICY_PREPROCESSOR_DEFAULT_NAME,
+)
 
-from lerobot_mate.text_encoder import DEFAULT_TEXT_ENCODER, OBS_LANGUAGE_EMBEDDING, load_text_encoder
+from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
+from lerobot_mate.text_encoder import DEFAULT_TEXT_ENCODER, load_text_encoder
 
 
 @ProcessorStepRegistry.register(name="mate_text_embedding_processor")

@@ -37,6 +37,7 @@ ignores this folder; the ``sim`` tracker backend (:mod:`lerobot_mate.tracks`) re
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import shutil
 import zlib
@@ -303,3 +304,60 @@ def describe_datasets(datasets: dict[str, LeRobotDataset]) -> str:
         f"{split}: {ds.root} ({ds.meta.total_episodes} episodes, {ds.meta.total_frames} frames)"
         for split, ds in datasets.items()
     )
+
+
+def record_metaworld_suite(
+    root: str | Path,
+    name: str,
+    tasks: Sequence[str],
+    n_demos: int,
+    n_videos: int,
+    image_size: int = 128,
+    seed: int = 0,
+    action_noise: float = 0.1,
+    n_ground_truth_points: int = 256,
+    overwrite: bool = False,
+) -> dict[str, LeRobotDataset]:
+    """The MetaWorld few-demo suite's datasets (``scripts/make_metaworld_dataset.py`` and the benchmark grid)."""
+    from lerobot_mate.envs.mw_suite import MWSuiteEnv, make_mw_expert
+
+    return record_expert_datasets(
+        make_env=functools.partial(MWSuiteEnv, image_size=image_size, n_ground_truth_points=n_ground_truth_points),
+        make_expert=make_mw_expert, tasks=tasks, root=root, name=name, n_demos=n_demos, n_videos=n_videos,
+        seed=seed, action_noise=action_noise, fps=MWSuiteEnv.metadata["render_fps"], overwrite=overwrite,
+        robot_type="sawyer",
+    )  # fmt: skip
+
+
+PINGPONG_ACTION_NOISE = 0.003
+"""Std (m or rad) of the noise on the table-tennis expert's joint targets: the task tolerates little (the
+expert returns 100% of serves at 0.003 and about 75% at 0.01)."""
+
+
+def record_pingpong(
+    root: str | Path,
+    name: str,
+    n_demos: int,
+    n_videos: int,
+    cameras: Sequence[str] = ("front",),
+    image_size: int = 128,
+    fps: int = 100,
+    seed: int = 0,
+    action_noise: float = PINGPONG_ACTION_NOISE,
+    overwrite: bool = False,
+) -> dict[str, LeRobotDataset]:
+    """The table-tennis datasets (``scripts/make_pingpong_dataset.py`` and the benchmark grid); only returned
+    serves are kept."""
+    from lerobot_mate.envs.pingpong.config import TASK
+    from lerobot_mate.envs.pingpong.expert import PingPongExpert
+    from lerobot_mate.envs.pingpong.pingpong import make_pingpong_env
+
+    make_env = functools.partial(
+        make_pingpong_env, camera_names=tuple(cameras), observation_width=image_size,
+        observation_height=image_size, control_hz=fps,
+    )  # fmt: skip
+    return record_expert_datasets(
+        make_env=make_env, make_expert=PingPongExpert, tasks=[TASK], root=root, name=name, n_demos=n_demos,
+        n_videos=n_videos, seed=seed, action_noise=action_noise, fps=fps, overwrite=overwrite,
+        robot_type="z1_gantry",
+    )  # fmt: skip

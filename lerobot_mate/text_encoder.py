@@ -10,9 +10,7 @@ import functools
 from pathlib import Path
 
 import torch
-from lerobot.utils.constants import OBS_LANGUAGE
 
-OBS_LANGUAGE_EMBEDDING = OBS_LANGUAGE + ".embedding"
 DEFAULT_TEXT_ENCODER = "sentence-transformers/all-MiniLM-L6-v2"
 
 

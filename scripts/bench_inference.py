@@ -11,12 +11,15 @@ post-processor). Prints a Markdown table and writes the JSON.
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import torch
 
 import lerobot_mate  # noqa: F401  (registers the policies and envs)
-from lerobot_mate.speed import (
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
+from bench.latency import (  # noqa: E402
     InferenceVariant,
     env_features,
     inference_policy,

@@ -40,15 +40,14 @@ from pathlib import Path
 import torch
 
 from lerobot_mate.moe import MoEConfig, MoEFFN
+from lerobot_mate.presets import preset_policy_fields
 
-PRESETS = Path(__file__).resolve().parents[1] / "configs" / "policy"
 TABLE_2 = ("baseline", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate")
 
 
 def preset_moe(name: str) -> MoEConfig:
-    """The ``policy.track_transformer.moe`` block of ``configs/policy/<name>.json``."""
-    policy = json.loads((PRESETS / f"{name}.json").read_text())["policy"]
-    return MoEConfig(**policy["track_transformer"]["moe"])
+    """The ``policy.track_transformer.moe`` block of the preset ``name``."""
+    return MoEConfig(**preset_policy_fields(name)["track_transformer"]["moe"])
 
 
 def active_macs_per_token(dim: int, cfg: MoEConfig) -> int:

@@ -5,17 +5,21 @@ MUJOCO_GL=egl python scripts/bench_pingpong_step.py --cameras front --image_size
 
 import argparse
 import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
 
-from lerobot_mate.envs.pingpong.calibration import (  # noqa: E402
+from bench.pingpong_calibration import (  # noqa: E402
     drag_deceleration,
     drop_bounce_height,
     paddle_impact,
     theoretical_drag_deceleration,
 )
-from lerobot_mate.envs.pingpong.scene import PingPongScene  # noqa: E402
-from lerobot_mate.envs.pingpong.timing import format_step_cost, measure_step_cost  # noqa: E402
+from bench.pingpong_step_cost import format_step_cost, measure_step_cost  # noqa: E402
+from lerobot_mate.sim.scene import PingPongScene  # noqa: E402
 
 
 def main() -> None:

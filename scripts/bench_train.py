@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
+
 DEFAULT_BATCH = {"cpu": 32, "paper": 8}  # paper: ATM trains with 128, far too slow to time on 2 cores
 
 
@@ -27,7 +29,7 @@ def run_variant(args) -> None:
     import torch
 
     import lerobot_mate  # noqa: F401
-    from lerobot_mate.speed import machine, measure_training, train_policy_config
+    from bench.latency import machine, measure_training, train_policy_config
 
     torch.set_num_threads(args.threads)
     track = Path(args.track_model) if args.track_model else None
@@ -60,7 +62,7 @@ def main() -> None:
         return
 
     import lerobot_mate  # noqa: F401
-    from lerobot_mate.speed import bench_dataset, save_track_checkpoint, throughput
+    from bench.latency import bench_dataset, save_track_checkpoint, throughput
 
     jobs = []
     for size in args.sizes:

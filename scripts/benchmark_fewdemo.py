@@ -12,12 +12,15 @@ A rerun skips finished cells and reuses finished stages, so the grid fills up ov
 
 import argparse
 import os
+import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from lerobot_mate.benchmark import PROFILES, VARIANTS, Grid  # noqa: E402
+from bench.grid import PROFILES, VARIANTS, Grid  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 

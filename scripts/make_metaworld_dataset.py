@@ -7,13 +7,12 @@ See ``lerobot_mate.recording`` for the layout (including the ground-truth track 
 """
 
 import argparse
-import functools
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
 
-from lerobot_mate.envs.mw_suite import FEW_DEMO_TASKS, MWSuiteEnv, make_mw_expert  # noqa: E402
-from lerobot_mate.recording import describe_datasets, record_expert_datasets  # noqa: E402
+from lerobot_mate.envs.mw_suite import FEW_DEMO_TASKS  # noqa: E402
+from lerobot_mate.recording import describe_datasets, record_metaworld_suite  # noqa: E402
 
 
 def main() -> None:
@@ -37,22 +36,10 @@ def main() -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     args = parser.parse_args()
 
-    make_env = functools.partial(
-        MWSuiteEnv, image_size=args.image_size, n_ground_truth_points=args.n_ground_truth_points
-    )
-    datasets = record_expert_datasets(
-        make_env=make_env,
-        make_expert=make_mw_expert,
-        tasks=args.tasks,
-        root=args.root,
-        name=args.name,
-        n_demos=args.n_demos,
-        n_videos=args.n_videos,
-        seed=args.seed,
-        action_noise=args.action_noise,
-        overwrite=args.overwrite,
-        robot_type="sawyer",
-    )
+    datasets = record_metaworld_suite(
+        args.root, args.name, args.tasks, args.n_demos, args.n_videos, image_size=args.image_size, seed=args.seed,
+        action_noise=args.action_noise, n_ground_truth_points=args.n_ground_truth_points, overwrite=args.overwrite,
+    )  # fmt: skip
     print(describe_datasets(datasets))
 
 

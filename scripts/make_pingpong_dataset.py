@@ -10,14 +10,11 @@ ground-truth image tracks of the ball and of 5 paddle points (face centre and ri
 """
 
 import argparse
-import functools
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
 
-from lerobot_mate.envs.pingpong.expert import PingPongExpert  # noqa: E402
-from lerobot_mate.envs.pingpong.pingpong import TASK, make_pingpong_env  # noqa: E402
-from lerobot_mate.recording import describe_datasets, record_expert_datasets  # noqa: E402
+from lerobot_mate.recording import PINGPONG_ACTION_NOISE, describe_datasets, record_pingpong  # noqa: E402
 
 
 def main() -> None:
@@ -35,34 +32,16 @@ def main() -> None:
     parser.add_argument(
         "--action_noise",
         type=float,
-        default=0.003,
-        help="std (m or rad) of the noise on the expert's joint targets; table tennis tolerates little "
-        "(the expert returns 100%% of serves at 0.003 and about 75%% at 0.01)",
+        default=PINGPONG_ACTION_NOISE,
+        help="std (m or rad) of the noise on the expert's joint targets (see recording.PINGPONG_ACTION_NOISE)",
     )
     parser.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     args = parser.parse_args()
 
-    make_env = functools.partial(
-        make_pingpong_env,
-        camera_names=tuple(args.cameras),
-        observation_width=args.image_size,
-        observation_height=args.image_size,
-        control_hz=args.fps,
-    )
-    datasets = record_expert_datasets(
-        make_env=make_env,
-        make_expert=PingPongExpert,
-        tasks=[TASK],
-        root=args.root,
-        name=args.name,
-        n_demos=args.n_demos,
-        n_videos=args.n_videos,
-        seed=args.seed,
-        action_noise=args.action_noise,
-        fps=args.fps,
-        overwrite=args.overwrite,
-        robot_type="z1_gantry",
-    )
+    datasets = record_pingpong(
+        args.root, args.name, args.n_demos, args.n_videos, cameras=args.cameras, image_size=args.image_size,
+        fps=args.fps, seed=args.seed, action_noise=args.action_noise, overwrite=args.overwrite,
+    )  # fmt: skip
     print(describe_datasets(datasets))
 
 

@@ -8,13 +8,16 @@ concentrates on a few experts means those experts specialise in that modality.
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 import lerobot_mate  # noqa: F401
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
-from lerobot_mate.routing_analysis import dataset_inputs, expert_share_by_modality, plot_expert_share
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
+from bench.routing_analysis import dataset_inputs, expert_share_by_modality, plot_expert_share  # noqa: E402
 
 
 def main() -> None:

@@ -8,9 +8,12 @@ more balanced (1 = every expert gets the same number of assignments).
 """
 
 import argparse
+import sys
 from pathlib import Path
 
-from lerobot_mate.routing_analysis import plot_routing
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
+
+from bench.routing_analysis import plot_routing  # noqa: E402
 
 
 def main() -> None:

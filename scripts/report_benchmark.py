@@ -4,9 +4,12 @@
 """
 
 import argparse
+import sys
 from pathlib import Path
 
-from lerobot_mate.benchmark_report import load_cells, render_report
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
+
+from bench.report import load_cells, render_report  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 

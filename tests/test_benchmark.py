@@ -12,13 +12,13 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 import torch
+from test_mate_track import tiny_config
 
-from lerobot_mate.benchmark import PROFILES, Grid, Suite
-from lerobot_mate.benchmark_report import load_cells, render_report
+from bench.grid import PROFILES, Grid, Suite
+from bench.report import load_cells, render_report
+from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
-from lerobot_mate.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
-from test_mate_track import tiny_config
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -11,6 +11,8 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 import lerobot_mate  # noqa: F401
+from bench.synthetic import make_synthetic_track_dataset
+from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING, image_key
 from lerobot_mate.hub import publish_checkpoint
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig
 from lerobot_mate.policies.mate.modeling_mate import MATEPolicy, window_frame_indices
@@ -21,8 +23,6 @@ from lerobot_mate.policies.mate_track.configuration_mate_track import (
     track_feature_keys,
 )
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
-from lerobot_mate.synthetic import image_key, make_synthetic_track_dataset
-from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING
 
 BIN = Path(sys.executable).parent
 TRACK = {"dim": 32, "depth": 2, "heads": 2, "dim_head": 16, "ffn_hidden_dim": 64, "image_size": 32, "patch_size": 8}

@@ -13,21 +13,22 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.datasets.utils import dataset_to_policy_features
 
 import lerobot_mate  # noqa: F401  (registers the policy types)
+from bench.synthetic import make_synthetic_track_dataset
+from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
 from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig, TrackTransformerConfig
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 from lerobot_mate.policies.mate_track.processor_mate_track import make_mate_track_pre_post_processors
-from lerobot_mate.synthetic import make_synthetic_track_dataset
-from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING
+from lerobot_mate.presets import preset_names, preset_policy_fields
 
 REPO = Path(__file__).resolve().parents[1]
-PRESETS = sorted((REPO / "configs" / "policy").glob("*.json"))
+PRESETS = preset_names()
 TINY = {"dim": 32, "depth": 2, "heads": 2, "dim_head": 16, "ffn_hidden_dim": 64, "image_size": 32, "patch_size": 8}
 TINY_FLAGS = [f"--policy.track_transformer.{k}={v}" for k, v in TINY.items()]
 
 
-def preset_moe(path: Path) -> MoEConfig:
-    return MoEConfig(**json.loads(path.read_text())["policy"]["track_transformer"]["moe"])
+def preset_moe(name: str) -> MoEConfig:
+    return MoEConfig(**preset_policy_fields(name)["track_transformer"]["moe"])
 
 
 def features(cameras=("front",), size=32, horizon=16, pool=40) -> dict[str, PolicyFeature]:
@@ -54,11 +55,11 @@ def random_batch(config: MATETrackConfig, batch_size=3) -> dict[str, torch.Tenso
 
 
 def test_presets_exist_for_every_table2_row():
-    names = {p.stem for p in PRESETS}
+    names = set(PRESETS)
     assert names >= {"baseline", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate"}
 
 
-@pytest.mark.parametrize("preset", PRESETS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("preset", PRESETS)
 def test_every_preset_trains_forward_backward(preset):
     policy = MATETrackPolicy(tiny_config(preset_moe(preset)))
     policy.train()
@@ -153,7 +154,7 @@ def test_lerobot_train_checkpoint_loads_predicts_and_resumes(tmp_path):
     checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
     policy = MATETrackPolicy.from_pretrained(checkpoint)
     assert policy.config.track_transformer.cameras == ["front"]
-    assert policy.config.track_transformer.moe == preset_moe(REPO / "configs/policy/mate.json")
+    assert policy.config.track_transformer.moe == preset_moe("mate")
     dataset = LeRobotDataset("local/synthetic_tracks", root=dataset_root)
     frame = dataset[0]
     queries = frame["observation.tracks.front"][0, :8]

@@ -16,14 +16,13 @@ from pathlib import Path
 import pytest
 import torch
 import torch.distributed as dist
+from test_mate_policy import POLICY, TRACK
 
 import lerobot_mate  # noqa: F401
+from bench.synthetic import make_synthetic_track_dataset
+from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
 from lerobot_mate.policies.mate.modeling_mate import MATEPolicy
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
-from lerobot_mate.synthetic import make_synthetic_track_dataset
-from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING
-
-from test_mate_policy import POLICY, TRACK
 
 BIN = Path(sys.executable).parent
 # 4 query points: 16 track + 16 image + 1 text tokens per sample, far fewer than the 64 experts.

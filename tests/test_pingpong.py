@@ -15,19 +15,19 @@ from lerobot.processor.converters import policy_action_to_transition, transition
 from lerobot.scripts.lerobot_eval import rollout
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
-from lerobot_mate.envs.pingpong import GYM_ID, PingPongEnv, PingPongEnvConfig
-from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
-from lerobot_mate.envs.pingpong.calibration import (
+from bench.pingpong_calibration import (
     drag_deceleration,
     drop_bounce_height,
     paddle_impact,
     simulate_ball,
     theoretical_drag_deceleration,
 )
+from lerobot_mate.envs.pingpong import GYM_ID, PingPongEnvConfig
+from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
 from lerobot_mate.envs.pingpong.expert import PingPongExpert, evaluate_expert
-from lerobot_mate.envs.pingpong.pingpong import TASK, TASK_DESCRIPTION, make_pingpong_env
-from lerobot_mate.envs.pingpong.scene import PingPongScene
+from lerobot_mate.envs.pingpong.pingpong import TASK, TASK_DESCRIPTION, PingPongEnv, make_pingpong_env
 from lerobot_mate.recording import load_ground_truth, record_expert_datasets
+from lerobot_mate.sim.scene import PingPongScene
 
 
 @pytest.fixture(scope="module")

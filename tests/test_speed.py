@@ -4,10 +4,10 @@ import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.utils.constants import ACTION, OBS_STATE
+from test_mate_policy import POLICY, TRACK
 
 import lerobot_mate  # noqa: F401
-from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors
-from lerobot_mate.speed import (
+from bench.latency import (
     InferenceVariant,
     inference_policy,
     measure_latency,
@@ -16,10 +16,10 @@ from lerobot_mate.speed import (
     raw_observations,
     unit_stats,
 )
-from lerobot_mate.synthetic import make_synthetic_track_dataset
-from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING, load_text_encoder
-
-from test_mate_policy import POLICY, TRACK
+from bench.synthetic import make_synthetic_track_dataset
+from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
+from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors
+from lerobot_mate.text_encoder import load_text_encoder
 
 pytestmark = pytest.mark.usefixtures("one_thread")  # tiny models: see conftest.py
 

@@ -8,6 +8,7 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from lerobot_mate.feature_keys import track_vis_key, tracks_key
 from lerobot_mate.recording import ground_truth_path
 from lerobot_mate.tracks import (
     LKTracker,
@@ -16,10 +17,8 @@ from lerobot_mate.tracks import (
     draw_tracks,
     load_episode_tracks,
     save_animation,
-    track_vis_key,
-    tracks_key,
 )
-from lerobot_mate.tracks.backends import window_indices
+from lerobot_mate.tracks.backends import future_window_indices
 from lerobot_mate.tracks.queries import double_grid, select_tracks
 
 SIZE = 64
@@ -110,7 +109,7 @@ def test_visibility_goes_false_when_a_point_leaves_the_frame():
 
 
 def test_windows_past_the_episode_end_repeat_the_last_frame():
-    assert window_indices(4, 3).tolist() == [[0, 1, 2], [1, 2, 3], [2, 3, 3], [3, 3, 3]]
+    assert future_window_indices(4, 3).tolist() == [[0, 1, 2], [1, 2, 3], [2, 3, 3], [3, 3, 3]]
     video = translating_video(5)
     queries = [np.array([[0.5, 0.5]], np.float32)] * 5
     tracks, visible = LKTracker().track_windows(video, queries, 4)
@@ -164,7 +163,7 @@ def test_labelled_dataset_keeps_the_original_and_follows_the_motion(tmp_path):
     assert tracks.min() >= 0.0 and tracks.max() <= 1.0 and set(np.unique(visible)) <= {0.0, 1.0}
     steps = np.arange(6)
     expected = tracks[:, :1] + VELOCITY[None, None, None] * steps[None, :, None, None] / SIZE
-    inside = (window_indices(len(tracks), 6) == np.arange(len(tracks))[:, None] + steps)[..., None]
+    inside = (future_window_indices(len(tracks), 6) == np.arange(len(tracks))[:, None] + steps)[..., None]
     error_px = np.abs(tracks - expected) * SIZE
     tracked = (visible > 0) & inside
     assert tracked.mean() > 0.5
@@ -188,7 +187,7 @@ def test_sim_backend_stores_windows_of_the_recorded_ground_truth(tmp_path):
     config = TrackLabelConfig(backend="sim", horizon=4, n_points=4, grid_size=1)
     labelled = annotate_dataset("local/synthetic", tmp_path / "source", tmp_path / "labelled", config=config)
     tracks, stored_visible = load_episode_tracks(labelled, 0, "front")
-    windows = window_indices(n_frames, 4)
+    windows = future_window_indices(n_frames, 4)
     for t in range(n_frames):
         truth = xy[windows[t]].transpose(1, 0, 2)  # (M, T, 2)
         for point in range(4):

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from lerobot.robots.utils import make_robot_from_config
 
-from lerobot_mate.envs.pingpong import PingPongEnv
-from lerobot_mate.envs.pingpong.scene import PingPongScene
+from lerobot_mate.envs.pingpong.pingpong import PingPongEnv
 from lerobot_mate.robots import Z1GantryConfig
 from lerobot_mate.robots.z1_gantry import SDK_MODULE, Z1Gantry
-from lerobot_mate.robots.z1_gantry_model import Z1GantryKinematics, robot_model, z1_gantry_limits
+from lerobot_mate.sim.scene import PingPongScene
+from lerobot_mate.sim.z1_gantry_model import Z1GantryKinematics, robot_model, z1_gantry_limits
 
 JOINT_KEYS = [f"{name}.pos" for name in z1_gantry_limits().joint_names]
 

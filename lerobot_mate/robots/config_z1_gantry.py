@@ -15,7 +15,7 @@ class Z1GantryConfig(RobotConfig):
 
     The action and the joint part of the observation are ``<joint>.pos`` for ``gantry_x``, ``gantry_y``
     (m) and ``joint1`` ... ``joint6`` (rad); limits and kinematics come from the robot MJCF
-    (:mod:`lerobot_mate.robots.z1_gantry_model`). Users most likely change ``backend`` and, for ``sdk``,
+    (:mod:`lerobot_mate.sim.z1_gantry_model`). Users most likely change ``backend`` and, for ``sdk``,
     ``gantry_driver`` and ``cameras``.
 
     Args:

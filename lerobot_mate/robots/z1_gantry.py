@@ -3,7 +3,7 @@
 Both backends take absolute joint targets, clip them into the joint ranges of the robot MJCF (and, if
 configured, to ``max_relative_target`` from the measured positions), and move the drives' set-points
 linearly to them over one control period at no more than the speed limits
-(:class:`~lerobot_mate.robots.z1_gantry_model.SetpointRamp`), so the simulated and the real robot
+(:class:`~lerobot_mate.sim.z1_gantry_model.SetpointRamp`), so the simulated and the real robot
 respond to the same commands the same way.
 """
 
@@ -20,10 +20,10 @@ from lerobot.processor import RobotAction, RobotObservation
 from lerobot.robots import Robot
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 
-from lerobot_mate.envs.pingpong.scene import CAMERA_NAMES, PingPongScene
 from lerobot_mate.robots.config_z1_gantry import Z1GantryConfig
 from lerobot_mate.robots.gantry import GantryDriver, load_gantry_driver
-from lerobot_mate.robots.z1_gantry_model import SetpointRamp, Z1GantryLimits, z1_gantry_limits
+from lerobot_mate.sim.scene import CAMERA_NAMES, PingPongScene
+from lerobot_mate.sim.z1_gantry_model import SetpointRamp, Z1GantryLimits, z1_gantry_limits
 
 logger = logging.getLogger(__name__)
 

@@ -2,30 +2,29 @@
 
 ``annotate_dataset`` writes a copy of a dataset with ``observation.tracks.<camera>`` (T, P, 2) and
 ``observation.track_vis.<camera>`` (T, P) per frame; ``draw_tracks`` renders tracks over frames.
+
+The names below load their module on first use: the policy imports ``lerobot_mate.tracks.queries``
+without pulling in the labelling code (datasets, OpenCV).
 """
 
-from lerobot_mate.tracks.annotate import (
-    annotate_dataset,
-    decode_episode,
-    load_episode_tracks,
-    track_vis_key,
-    tracks_key,
-    video_cameras,
-)
-from lerobot_mate.tracks.config import TrackLabelConfig
-from lerobot_mate.tracks.draw import draw_tracks, save_animation
-from lerobot_mate.tracks.lk import LKConfig, LKTracker
+import importlib
 
-__all__ = [
-    "LKConfig",
-    "LKTracker",
-    "TrackLabelConfig",
-    "annotate_dataset",
-    "decode_episode",
-    "draw_tracks",
-    "load_episode_tracks",
-    "save_animation",
-    "track_vis_key",
-    "tracks_key",
-    "video_cameras",
-]
+_EXPORTS = {
+    "LKConfig": "lk",
+    "LKTracker": "lk",
+    "TrackLabelConfig": "config",
+    "annotate_dataset": "annotate",
+    "decode_episode": "annotate",
+    "load_episode_tracks": "annotate",
+    "video_cameras": "annotate",
+    "draw_tracks": "draw",
+    "save_animation": "draw",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)

@@ -2,7 +2,7 @@
 
 The output is a new LeRobotDataset holding every feature of the input plus, for each video key
 ``observation.images.<camera>`` (``observation.image`` is camera ``img``, and "image" in a camera
-name is spelled "img", see ``configuration_mate_track.camera_name``):
+name is spelled "img", see ``lerobot_mate.feature_keys.camera_name``):
 
 - ``observation.tracks.<camera>``: float32 ``(T, P, 2)``, the P tracks over frames [t, t + T) of
   frame t, normalised to [0, 1] (x / width, y / height); the episode end is padded by repeating
@@ -26,8 +26,7 @@ from lerobot.datasets.utils import write_stats
 from lerobot.datasets.video_utils import decode_video_frames
 from tqdm.auto import tqdm
 
-# The trajectory model reads the labels, so its config owns their names.
-from lerobot_mate.policies.mate_track.configuration_mate_track import OBS_TRACK_VIS, OBS_TRACKS, camera_name
+from lerobot_mate.feature_keys import camera_name, track_vis_key, tracks_key
 from lerobot_mate.recording import prepare_output_dir
 from lerobot_mate.tracks.backends import TrackerBackend, make_backend
 from lerobot_mate.tracks.config import TrackLabelConfig
@@ -35,14 +34,6 @@ from lerobot_mate.tracks.queries import double_grid, select_tracks
 
 # Frames decoded at once: bounds the float32 copy LeRobot's decoders return.
 DECODE_CHUNK = 128
-
-
-def tracks_key(camera: str) -> str:
-    return f"{OBS_TRACKS}.{camera}"
-
-
-def track_vis_key(camera: str) -> str:
-    return f"{OBS_TRACK_VIS}.{camera}"
 
 
 def video_cameras(meta: LeRobotDatasetMetadata) -> dict[str, str]:

@@ -24,7 +24,7 @@ from lerobot_mate.tracks.queries import double_grid, sample_queries
 BACKENDS = ("lk", "sim", "cotracker")
 
 
-def window_indices(n_frames: int, horizon: int) -> np.ndarray:
+def future_window_indices(n_frames: int, horizon: int) -> np.ndarray:
     """(N, T) frame index of each window step, the episode end padded by repeating the last frame."""
     return np.minimum(np.arange(n_frames)[:, None] + np.arange(horizon)[None], n_frames - 1)
 
@@ -74,7 +74,7 @@ class SimBackend:
                 f"{sorted(ground_truth)}, not for {camera!r}."
             )
         xy, visible = ground_truth[camera]  # (N, M, 2), (N, M)
-        windows = window_indices(len(xy), horizon)
+        windows = future_window_indices(len(xy), horizon)
         # (N, T, M, ...) -> per window (M, T, ...)
         return list(xy[windows].transpose(0, 2, 1, 3)), list(visible[windows].transpose(0, 2, 1))
 
@@ -109,7 +109,7 @@ class CoTrackerBackend:
         n_frames, height, width = frames.shape[:3]
         video = torch.from_numpy(frames).permute(0, 3, 1, 2).float().to(self.device)  # (N, 3, H, W), 0-255
         size = np.array([width, height], dtype=np.float32)
-        windows = window_indices(n_frames, horizon)
+        windows = future_window_indices(n_frames, horizon)
         tracks, visible = [], []
         for start in range(n_frames):
             points = sample_queries(self.grid, self.n_random_queries, rng)

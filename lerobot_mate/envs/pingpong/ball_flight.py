@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_mate.envs.pingpong.scene import PingPongScene, TableGeometry
+from lerobot_mate.sim.scene import PingPongScene, TableGeometry
 
 _PROBE_SPEED = 10.0  # m/s: the drag/Magnus probe speed (the drag reference point)
 _PROBE_SPIN = 100.0  # rad/s

@@ -25,7 +25,7 @@ import numpy as np
 
 from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
 from lerobot_mate.envs.pingpong.pingpong import make_pingpong_env
-from lerobot_mate.robots.z1_gantry_model import Z1GantryKinematics
+from lerobot_mate.sim.z1_gantry_model import Z1GantryKinematics
 
 _PREDICTION_HORIZON = 1.3  # s: covers the rest of any serve's approach
 _RETURN_DT = 0.02  # s: step of the return-flight predictions (smooth flight, no bounce: < 1 mm error)

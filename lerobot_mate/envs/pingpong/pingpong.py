@@ -2,30 +2,22 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.envs.registration import WrapperSpec
 from gymnasium.utils import RecordConstructorArgs
-from lerobot.configs.types import FeatureType, PolicyFeature
-from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
-from lerobot_mate.envs.pingpong.scene import CAMERA_NAMES, PingPongScene
+from lerobot_mate.envs.pingpong.config import (
+    GYM_ID,
+    OBS_TYPES,
+    TASK,
+    TASK_DESCRIPTION,
+    register_pingpong_env,
+)
 from lerobot_mate.envs.pingpong.serve import HittingZone, ServeDistribution, sample_serve
-from lerobot_mate.robots.z1_gantry_model import z1_gantry_limits
+from lerobot_mate.sim.scene import CAMERA_NAMES, PingPongScene
 
-GYM_NAMESPACE = "lerobot_mate"
-GYM_TASK = "PingPong-v0"
-GYM_ID = f"{GYM_NAMESPACE}/{GYM_TASK}"
-TASK = "pingpong_return"
-TASK_DESCRIPTION = "Hit the served ball back onto the opponent's side of the table."
-OBS_TYPES = ("pixels_agent_pos", "pixels_agent_pos_environment_state", "environment_state_agent_pos")
-DEFAULT_EPISODE_STEPS = 250
-"""2.5 s at 100 Hz: the serve reaches the robot within 0.9 s and a return lands within another 1.2 s."""
 _POSITION_MARGIN = 0.1  # agent_pos bounds: joint ranges widened by this, since soft limits overshoot slightly
 
 
@@ -301,18 +293,6 @@ class ExposeTask(gym.Wrapper, RecordConstructorArgs):
         return self.env.unwrapped.task_description
 
 
-def register_pingpong_env() -> None:
-    """Register ``lerobot_mate/PingPong-v0`` with gymnasium (idempotent)."""
-    if GYM_ID in gym.registry:
-        return
-    gym.register(
-        id=GYM_ID,
-        entry_point=PingPongEnv,
-        max_episode_steps=DEFAULT_EPISODE_STEPS,
-        additional_wrappers=(WrapperSpec("ExposeTask", f"{__name__}:ExposeTask", kwargs={}),),
-    )
-
-
 def make_pingpong_env(task: str = TASK, **env_kwargs) -> gym.Env:
     """``gym.make`` the registered env (time limit and task attributes included) with ``env_kwargs`` for
     :class:`PingPongEnv` (plus gym.make's ``max_episode_steps``); ``task`` must be :data:`TASK`, the only
@@ -321,73 +301,3 @@ def make_pingpong_env(task: str = TASK, **env_kwargs) -> gym.Env:
         raise ValueError(f"task must be {TASK!r} (the ping-pong env has one task), got {task!r}")
     register_pingpong_env()
     return gym.make(GYM_ID, disable_env_checker=True, **env_kwargs)
-
-
-@EnvConfig.register_subclass("pingpong")
-@dataclass
-class PingPongEnvConfig(EnvConfig):
-    """LeRobot config of the table-tennis env: ``lerobot-eval --env.type=pingpong``; ``pc_success`` is the
-    return rate.
-
-    Args:
-        task: gym id suffix; the env is ``lerobot_mate/<task>``.
-        fps: control rate (Hz) = the env's ``control_hz`` and the dataset/video fps.
-        episode_length: steps before truncation (250 = 2.5 s at 100 Hz).
-        obs_type: ``pixels_agent_pos`` (default), ``pixels_agent_pos_environment_state`` or
-            ``environment_state_agent_pos``.
-        camera_names: cameras in ``pixels`` (``front`` and/or ``side``); each becomes
-            ``observation.images.<camera>``.
-        observation_width, observation_height: camera image size.
-        magnus: Magnus lift on spinning balls.
-        spin_limit: serve spin range per axis (rad/s); 0 serves without spin.
-    """
-
-    task: str | None = GYM_TASK
-    fps: int = 100
-    episode_length: int = DEFAULT_EPISODE_STEPS
-    obs_type: str = "pixels_agent_pos"
-    camera_names: list[str] = field(default_factory=lambda: ["front"])
-    observation_width: int = 128
-    observation_height: int = 128
-    magnus: bool = True
-    spin_limit: float = ServeDistribution.spin_limit
-    features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(default_factory=dict)
-
-    def __post_init__(self):
-        if self.obs_type not in OBS_TYPES:
-            raise ValueError(f"obs_type must be one of {OBS_TYPES}, got {self.obs_type!r}")
-        n_joints = z1_gantry_limits().num_joints
-        self.features = {
-            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(n_joints,)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(n_joints,)),
-        }
-        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
-        if "pixels" in self.obs_type:
-            for camera in self.camera_names:
-                key = f"pixels/{camera}"
-                self.features[key] = PolicyFeature(
-                    type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
-                )
-                self.features_map[key] = f"{OBS_IMAGES}.{camera}"
-        if "environment_state" in self.obs_type:
-            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(6,))
-            self.features_map["environment_state"] = OBS_ENV_STATE
-
-    @property
-    def package_name(self) -> str:
-        # make_env imports this when the gym id is missing; importing lerobot_mate registers it.
-        return GYM_NAMESPACE
-
-    @property
-    def gym_kwargs(self) -> dict:
-        return {
-            "obs_type": self.obs_type,
-            "camera_names": tuple(self.camera_names),
-            "observation_width": self.observation_width,
-            "observation_height": self.observation_height,
-            "control_hz": self.fps,
-            "magnus": self.magnus,
-            "serve": ServeDistribution(spin_limit=self.spin_limit),
-            "max_episode_steps": self.episode_length,
-        }

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
+from lerobot_mate.envs.pingpong.config import SERVE_SPIN_LIMIT
 
 _CANDIDATES_PER_DRAW = 32
 _MAX_DRAWS = 30
@@ -60,7 +61,7 @@ class ServeDistribution:
     """Lateral launch velocity (m/s)."""
     vz_range: tuple[float, float] = (1.2, 2.8)
     """Upward launch velocity (m/s); flat throws below ~1.2 m/s hit the net."""
-    spin_limit: float = 60.0
+    spin_limit: float = SERVE_SPIN_LIMIT
     """Each spin component is uniform in [-spin_limit, spin_limit] rad/s (0 = no spin)."""
     min_net_clearance: float = 0.02
     """The serve must pass this far (m) above the net."""

@@ -7,9 +7,10 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import FeatureType, NormalizationMode
 from lerobot.utils.constants import OBS_STATE
 
+from lerobot_mate.feature_keys import camera_name
 from lerobot_mate.moe import MoEConfig
+from lerobot_mate.policies.mate_track.configuration_mate_track import TrackTransformerConfig
 from lerobot_mate.policies.training_presets import AdamWCosinePreset
-from lerobot_mate.policies.mate_track.configuration_mate_track import TrackTransformerConfig, camera_name
 
 
 @PreTrainedConfig.register_subclass("mate")

@@ -16,11 +16,11 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
 from lerobot_mate.augment import random_shift
+from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig
 from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy, TrackTransformer, sincos_1d
 from lerobot_mate.telemetry import TelemetryLog
-from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING
 from lerobot_mate.tracks.queries import double_grid
 from lerobot_mate.transformer import RoutingSummary, Transformer
 

@@ -4,30 +4,11 @@ from dataclasses import dataclass, field
 
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
-from lerobot.utils.constants import OBS_IMAGE, OBS_IMAGES
 
+from lerobot_mate.feature_keys import camera_name, track_feature_keys
 from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.training_presets import AdamWCosinePreset
 from lerobot_mate.text_encoder import DEFAULT_TEXT_ENCODER
-
-OBS_TRACKS = "observation.tracks"
-OBS_TRACK_VIS = "observation.track_vis"
-
-
-def camera_name(image_key: str) -> str:
-    """Name of a camera in its track features: ``observation.images.<camera>`` -> ``<camera>``, and
-    LeRobot's single-camera ``observation.image`` -> ``img``.
-
-    "image" is spelled "img" because LeRobot's stats code takes every feature whose key contains
-    "image" for a picture and rejects the track stats (e.g. LIBERO's camera ``image2`` -> ``img2``).
-    """
-    suffix = "image" if image_key == OBS_IMAGE else image_key.removeprefix(OBS_IMAGES + ".")
-    return suffix.replace("image", "img")
-
-
-def track_feature_keys(image_key: str) -> tuple[str, str]:
-    """(tracks key, visibility key) of the camera ``image_key``."""
-    return f"{OBS_TRACKS}.{camera_name(image_key)}", f"{OBS_TRACK_VIS}.{camera_name(image_key)}"
 
 
 @dataclass

@@ -13,9 +13,10 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor, nn
 
 from lerobot_mate.augment import color_jitter, random_shift
+from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
 from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig, TrackTransformerConfig
 from lerobot_mate.telemetry import TelemetryLog
-from lerobot_mate.text_encoder import OBS_LANGUAGE_EMBEDDING, load_text_encoder
+from lerobot_mate.text_encoder import load_text_encoder
 from lerobot_mate.transformer import Transformer
 
 

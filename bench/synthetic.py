@@ -10,18 +10,11 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot.utils.constants import OBS_IMAGE, OBS_IMAGES
-
-from lerobot_mate.policies.mate_track.configuration_mate_track import track_feature_keys
-from lerobot_mate.tracks.backends import window_indices
+from lerobot_mate.feature_keys import image_key, track_feature_keys
+from lerobot_mate.tracks.backends import future_window_indices
 
 TASKS = {"slide the squares right": (1.0, 0.3), "slide the squares left": (-1.0, -0.3)}
 SQUARE_COLOURS = np.array([[230, 40, 40], [40, 200, 60], [50, 80, 230]], dtype=np.uint8)
-
-
-def image_key(camera: str) -> str:
-    """Feature key of a camera; "image" is LeRobot's single-camera key ``observation.image``."""
-    return OBS_IMAGE if camera == "image" else f"{OBS_IMAGES}.{camera}"
 
 
 def _render(size: int, centres: np.ndarray, half: float, background: np.ndarray) -> np.ndarray:
@@ -90,7 +83,7 @@ def make_synthetic_track_dataset(
         positions = np.concatenate(
             [centres[:, owner] + offset[None], np.broadcast_to(static, (episode_length, *static.shape))], axis=1
         )
-        window = window_indices(episode_length, horizon)  # (L, horizon)
+        window = future_window_indices(episode_length, horizon)  # (L, horizon)
         tracks, vis = positions[window], np.ones(window.shape + (pool_size,), dtype=np.float32)
 
         backgrounds = {

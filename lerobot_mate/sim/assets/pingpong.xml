@@ -1,6 +1,6 @@
 <!--
   Table-tennis cell: ITTF table and net, a 40 mm / 2.7 g ball with air drag and Magnus lift, and the
-  Z1-on-gantry robot (included from lerobot_mate/robots/assets/z1_gantry.xml, which the loader passes
+  Z1-on-gantry robot (included from lerobot_mate/sim/assets/z1_gantry.xml, which the loader passes
   in as an asset).
 
   Contacts are explicit <pair>s (every geom has contype = conaffinity = 0), so the ball touches only

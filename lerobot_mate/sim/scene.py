@@ -2,7 +2,7 @@
 
 Shared by the gymnasium env (:mod:`lerobot_mate.envs.pingpong.pingpong`) and the ``sim`` backend of the
 Z1 robot (:mod:`lerobot_mate.robots.z1_gantry`). The robot part of the model is the robot's own MJCF
-(:data:`lerobot_mate.robots.z1_gantry_model.ROBOT_XML_PATH`), so its limits are read from the same file.
+(:data:`lerobot_mate.sim.z1_gantry_model.ROBOT_XML_PATH`), so its limits are read from the same file.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from lerobot_mate.robots.z1_gantry_model import (
+from lerobot_mate.sim.z1_gantry_model import (
     PADDLE_FACE_SITE,
     ROBOT_XML_PATH,
     SetpointRamp,
@@ -79,7 +79,7 @@ def load_scene_model(physics_timestep: float = 0.0005) -> mujoco.MjModel:
 class PingPongScene:
     """Model, data and renderers of the cell, with the robot's drives modelled as rate-limited servos.
 
-    The drives follow :class:`~lerobot_mate.robots.z1_gantry_model.SetpointRamp` set-points (linear moves to
+    The drives follow :class:`~lerobot_mate.sim.z1_gantry_model.SetpointRamp` set-points (linear moves to
     each commanded target, capped at the speed limits) with the set-point velocity fed forward; stepping
     reports where the ball started touching things.
 

@@ -18,19 +18,20 @@ import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.utils import env_to_policy_features
 
+from lerobot_mate.feature_keys import camera_name
 from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig
 from lerobot_mate.policies.mate.modeling_mate import MATEPolicy
 from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors
-from lerobot_mate.policies.mate_track.configuration_mate_track import TrackTransformerConfig, camera_name
+from lerobot_mate.policies.mate_track.configuration_mate_track import TrackTransformerConfig
+from lerobot_mate.presets import preset_policy_fields
 
-PRESETS = Path(__file__).resolve().parents[1] / "configs" / "policy"
 TASK = "return the ball to the opponent's half"
 
 
 def preset_moe(name: str) -> MoEConfig:
-    """The trajectory model's FFN of the preset ``configs/policy/<name>.json`` (e.g. "baseline", "mate")."""
-    return MoEConfig(**json.loads((PRESETS / f"{name}.json").read_text())["policy"]["track_transformer"]["moe"])
+    """The trajectory model's FFN of the preset ``name`` (e.g. "baseline", "mate")."""
+    return MoEConfig(**preset_policy_fields(name)["track_transformer"]["moe"])
 
 
 def env_features(env: str) -> tuple[dict[str, PolicyFeature], dict[str, PolicyFeature]]:
@@ -164,7 +165,7 @@ def measure_latency(variants: list[InferenceVariant], calls: int, warmup: int) -
 def profile_overrides(name: str) -> dict:
     """Config overrides of the sizes of a ``lerobot_mate.benchmark`` profile ("paper": none, ATM's defaults),
     the trajectory model's under ``track_transformer``, e.g. ``{"image_size": 64, "track_transformer": {...}}``."""
-    from lerobot_mate.benchmark import PROFILES
+    from bench.grid import PROFILES
 
     overrides: dict = {}
     for flag in (*PROFILES[name].track_flags, *PROFILES[name].policy_flags):
@@ -198,7 +199,7 @@ TRAIN_IMAGE_SIZE = {"cpu": 64, "paper": 128}
 
 def bench_dataset(root: Path, size: str, num_episodes: int = 4, episode_length: int = 50) -> Path:
     """A synthetic two-camera dataset with tracks at the profile's image size, made once under ``root``."""
-    from lerobot_mate.synthetic import make_synthetic_track_dataset
+    from bench.synthetic import make_synthetic_track_dataset
 
     path = Path(root) / f"synthetic_{size}"
     if not (path / "meta" / "info.json").is_file():

@@ -16,13 +16,13 @@ import time
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
-from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from lerobot_mate.presets import preset_path
+
 REPO = Path(__file__).resolve().parents[1]
-PRESETS = REPO / "configs" / "policy"
 BIN = Path(sys.executable).parent
 
 
@@ -123,14 +123,9 @@ class Suite:
 
 
 def _record_metaworld(root: Path, name: str, tasks, profile: Profile) -> dict:
-    from lerobot_mate.envs.mw_suite import MWSuiteEnv, make_mw_expert
-    from lerobot_mate.recording import record_expert_datasets
+    from lerobot_mate.recording import record_metaworld_suite
 
-    return record_expert_datasets(
-        make_env=partial(MWSuiteEnv, image_size=profile.image_size),
-        make_expert=make_mw_expert, tasks=tasks, root=root, name=name, n_demos=profile.n_demos,
-        n_videos=profile.n_videos, fps=MWSuiteEnv.metadata["render_fps"], robot_type="sawyer",
-    )  # fmt: skip
+    return record_metaworld_suite(root, name, tasks, profile.n_demos, profile.n_videos, image_size=profile.image_size)
 
 
 def _metaworld_env_flags(task: str, profile: Profile) -> list[str]:
@@ -139,17 +134,9 @@ def _metaworld_env_flags(task: str, profile: Profile) -> list[str]:
 
 
 def _record_pingpong(root: Path, name: str, tasks, profile: Profile) -> dict:
-    from lerobot_mate.envs.pingpong.expert import PingPongExpert
-    from lerobot_mate.envs.pingpong.pingpong import make_pingpong_env
-    from lerobot_mate.recording import record_expert_datasets
+    from lerobot_mate.recording import record_pingpong
 
-    size = profile.image_size
-    return record_expert_datasets(
-        make_env=partial(make_pingpong_env, observation_width=size, observation_height=size),
-        make_expert=PingPongExpert, tasks=tasks, root=root, name=name, n_demos=profile.n_demos,
-        n_videos=profile.n_videos, fps=100, robot_type="z1_gantry",
-        action_noise=0.003,  # table tennis tolerates little noise: the expert still returns ~100% of serves
-    )  # fmt: skip
+    return record_pingpong(root, name, profile.n_demos, profile.n_videos, image_size=profile.image_size)
 
 
 def _pingpong_env_flags(task: str, profile: Profile) -> list[str]:
@@ -159,7 +146,7 @@ def _pingpong_env_flags(task: str, profile: Profile) -> list[str]:
 
 def _suites() -> dict[str, Suite]:
     from lerobot_mate.envs.mw_suite import FEW_DEMO_TASKS
-    from lerobot_mate.envs.pingpong.pingpong import TASK
+    from lerobot_mate.envs.pingpong.config import TASK
 
     return {
         "metaworld": Suite("metaworld", tuple(FEW_DEMO_TASKS), _record_metaworld, _metaworld_env_flags),
@@ -269,7 +256,7 @@ class Grid:
 
     def train_track_model(self, suite: Suite, profile: Profile, preset: str, videos: Path) -> tuple[Path, float]:
         out = self.track_model_dir(suite, profile, preset)
-        flags = [f"--config_path={PRESETS / f'{preset}.json'}", *profile.track_flags,
+        flags = [f"--config_path={preset_path(preset)}", *profile.track_flags,
                  f"--policy.telemetry_path={out / 'telemetry.jsonl'}",
                  f"--policy.telemetry_every={max(1, profile.track_steps // 200)}"]  # fmt: skip
         with _exclusive(out):
@@ -354,7 +341,7 @@ def final_routing(telemetry: Path, last_rows: int = 10) -> dict[str, float]:
     """Mean of the last telemetry rows' load scores: overall and per layer."""
     if not telemetry.is_file():
         return {}
-    from lerobot_mate.routing_analysis import read_telemetry
+    from bench.routing_analysis import read_telemetry
 
     log = read_telemetry(telemetry)
     return {k: float(np.nanmean(v[-last_rows:])) for k, v in log.items() if "load" in k}

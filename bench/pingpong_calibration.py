@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lerobot_mate.envs.pingpong.scene import PingPongScene
+from lerobot_mate.sim.scene import PingPongScene
 
 DRAG_COEFFICIENT = 0.5
 """C_d of a table-tennis ball in the speed range of play."""

@@ -1,0 +1,30 @@
+"""The MoE-family presets of the trajectory model, as LeRobot ``--config_path`` files shipped with the package.
+
+Each ``<name>.json`` sets ``policy.type=mate_track`` and its ``track_transformer.moe`` (``baseline`` is the
+dense FFN; ``mate`` the full method). From a source checkout they are also ``configs/policy/<name>.json``;
+from any install, ask the package for the path::
+
+    lerobot-train --config_path=$(python -m lerobot_mate.presets mate) --dataset.repo_id=... ...
+    python -m lerobot_mate.presets          # lists the presets
+"""
+
+import json
+from importlib.resources import files
+from pathlib import Path
+
+
+def preset_names() -> list[str]:
+    """Names of the shipped presets, sorted."""
+    return sorted(entry.name.removesuffix(".json") for entry in files(__name__).iterdir() if entry.name.endswith(".json"))
+
+
+def preset_path(name: str) -> Path:
+    """Path of the preset ``name`` (e.g. "mate"), for ``--config_path``."""
+    if name not in preset_names():
+        raise ValueError(f"No preset {name!r}; the presets are {preset_names()}.")
+    return Path(str(files(__name__).joinpath(f"{name}.json")))
+
+
+def preset_policy_fields(name: str) -> dict:
+    """The ``policy`` section of the preset ``name``, as a dict of config fields."""
+    return json.loads(preset_path(name).read_text())["policy"]
