@@ -116,7 +116,7 @@ class InferenceVariant:
         self.preprocessor, self.postprocessor = make_mate_pre_post_processors(self.policy.config, stats)
         self.track_watch = Stopwatch()
         if self.policy.track_model is not None:
-            self.policy._predict_tracks = self.track_watch.wrap(self.policy._predict_tracks)
+            self.policy.track_model.predict_grid = self.track_watch.wrap(self.policy.track_model.predict_grid)
 
     def step(self, observation: dict, record: bool) -> None:
         """One control step as lerobot-eval makes it: pre-process, select_action, post-process.
@@ -260,7 +260,7 @@ def measure_training(
     )  # fmt: skip
     track_watch = Stopwatch()
     if getattr(policy, "track_model", None) is not None:
-        policy._predict_tracks = track_watch.wrap(policy._predict_tracks)
+        policy.track_model.predict_grid = track_watch.wrap(policy.track_model.predict_grid)
     rss_before_mb = _rss_mb()
 
     times: dict[str, list[float]] = {k: [] for k in ("loader", "preprocessor", "compute", "compute_cpu", "track_model")}

@@ -1,4 +1,4 @@
-"""Processor steps of the MATE pipelines (task-string embedding, image resizing) and their assembly.
+"""Processor steps of the MATE pipelines (input check, task-string embedding, image resizing) and their assembly.
 
 Both are registered by name, so saved pipelines (``policy_preprocessor.json``) load them back.
 """
@@ -27,12 +27,70 @@ from lerobot.processor.core import TransitionKey
 from lerobot.utils.constants import (
     OBS_IMAGE,
     OBS_IMAGES,
+    OBS_STATE,
     POLICY_POSTPROCESSOR_DEFAULT_NAME,
     POLICY_PREPROCESSOR_DEFAULT_NAME,
 )
 
 from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
 from lerobot_mate.text_encoder import DEFAULT_TEXT_ENCODER, load_text_encoder
+
+
+def is_camera_key(key: str) -> bool:
+    return key == OBS_IMAGE or key.startswith(OBS_IMAGES + ".")
+
+
+def check_policy_inputs(observation: dict[str, Any], cameras: list[str], state_shape: tuple[int, ...] | None) -> None:
+    """Raises a ValueError naming every camera the policy needs but ``observation`` lacks (and the ones it
+    has instead) and a state of another shape; batch and window dimensions lead, the feature's trail."""
+    problems = []
+    given = sorted(key for key in observation if is_camera_key(key))
+    missing = [key for key in cameras if key not in observation]
+    if missing:
+        extra = [key for key in given if key not in cameras]
+        problems.append(f"missing cameras {missing} (it has {given}, of which {extra} are not the policy's)")
+    if state_shape is not None:
+        state = observation.get(OBS_STATE)
+        expected = tuple(state_shape)
+        if state is None:
+            problems.append(f"no `{OBS_STATE}`, which the policy reads with shape {expected}")
+        elif tuple(state.shape[-len(expected) :]) != expected:
+            problems.append(f"`{OBS_STATE}` has shape {tuple(state.shape[-len(expected) :])}, the policy's is {expected}")
+    if problems:
+        raise ValueError(
+            f"The observation does not match the policy's inputs: {'; '.join(problems)}. The policy's cameras are "
+            f"{list(cameras)}: give the env or dataset the same cameras and state (e.g. --env.cameras), or map "
+            "camera keys with --rename_map."
+        )
+
+
+@ProcessorStepRegistry.register(name="mate_policy_inputs_check_processor")
+@dataclass
+class PolicyInputsCheckProcessorStep(ObservationProcessorStep):
+    """Checks every observation against the policy's cameras and state shape (``check_policy_inputs``).
+
+    It runs before normalisation, whose broadcasting error names no feature, so an env or dataset of
+    another shape fails on its first observation, before a rollout's first step.
+
+    Attributes:
+        cameras: the policy's camera keys.
+        state_shape: the shape of its ``observation.state`` (None: it reads no state).
+    """
+
+    cameras: list[str] = field(default_factory=list)
+    state_shape: list[int] | None = None
+
+    def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
+        check_policy_inputs(observation, self.cameras, self.state_shape)
+        return observation
+
+    def get_config(self) -> dict[str, Any]:
+        return {"cameras": list(self.cameras), "state_shape": None if self.state_shape is None else list(self.state_shape)}
+
+    def transform_features(
+        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
+    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
+        return features
 
 
 @ProcessorStepRegistry.register(name="mate_text_embedding_processor")
@@ -104,8 +162,7 @@ class ImageResizeProcessorStep(ObservationProcessorStep):
         out = dict(observation)
         for key, value in observation.items():
             is_frame = isinstance(value, torch.Tensor) and value.is_floating_point() and value.dim() >= 3
-            is_camera = key == OBS_IMAGE or key.startswith(OBS_IMAGES + ".")
-            if is_camera and is_frame and value.shape[-2:] != (self.size,) * 2:
+            if is_camera_key(key) and is_frame and value.shape[-2:] != (self.size,) * 2:
                 frames = value.reshape(-1, *value.shape[-3:])
                 frames = F.interpolate(frames, size=(self.size, self.size), mode="bilinear", antialias=True, align_corners=False)
                 out[key] = frames.reshape(*value.shape[:-2], self.size, self.size)

@@ -12,14 +12,18 @@ import os
 from pathlib import Path
 
 
+def is_main_process() -> bool:
+    """Under multi-process training every rank runs the policy; one of them writes the log."""
+    return int(os.environ.get("RANK", "0")) == 0
+
+
 class TelemetryLog:
     def __init__(self, name: str, path: str | None, every: int):
         self.name = name
         self.path = Path(path) if path else None
         self.every = every
         self.calls = 0
-        # Under multi-process training every rank runs the policy; one writer is enough.
-        self.enabled = every > 0 and int(os.environ.get("RANK", "0")) == 0
+        self.enabled = every > 0 and is_main_process()
 
     def record(self, info: dict[str, float]) -> None:
         self.calls += 1

@@ -15,8 +15,9 @@ from bench.synthetic import make_synthetic_track_dataset
 from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING, image_key
 from lerobot_mate.hub import publish_checkpoint
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig
-from lerobot_mate.policies.mate.modeling_mate import MATEPolicy, window_frame_indices
+from lerobot_mate.policies.mate.modeling_mate import MATEPolicy
 from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors
+from lerobot_mate.policies.mate.track_guidance import history_frame_indices
 from lerobot_mate.policies.mate_track.configuration_mate_track import (
     MATETrackConfig,
     TrackTransformerConfig,
@@ -35,15 +36,19 @@ POLICY = {
 POLICY_FLAGS = [f"--policy.{k}={v}" for k, v in POLICY.items()]
 
 
-def save_track_model(directory: Path, cameras=("front",)) -> Path:
-    """A (randomly initialised) stage-1 checkpoint, as `lerobot-train --policy.type=mate_track` writes it."""
+def save_track_model(directory: Path, cameras=("front",), **overrides) -> Path:
+    """A (randomly initialised) stage-1 checkpoint, as `lerobot-train --policy.type=mate_track` writes it,
+    trained on as many points as POLICY's query grid asks for."""
     features = {}
     for cam in cameras:
         tracks_key, vis_key = track_feature_keys(image_key(cam))
         features[image_key(cam)] = PolicyFeature(FeatureType.VISUAL, (3, 32, 32))
         features[tracks_key] = PolicyFeature(FeatureType.STATE, (16, 40, 2))
         features[vis_key] = PolicyFeature(FeatureType.STATE, (16, 40))
-    config = MATETrackConfig(device="cpu", input_features=features, track_transformer=TrackTransformerConfig(**TRACK))
+    config = MATETrackConfig(
+        device="cpu", input_features=features, track_transformer=TrackTransformerConfig(**TRACK),
+        num_track_points=2 * POLICY["query_grid"] ** 2, **overrides,
+    )  # fmt: skip
     MATETrackPolicy(config).save_pretrained(directory)
     return directory
 
@@ -106,10 +111,11 @@ def test_track_predictions_are_cached_per_dataset_frame(tmp_path):
     policy = make_policy(save_track_model(tmp_path / "track")).train()
     batch = training_batch(policy)
     policy(batch)
-    assert len(policy._track_cache) == 2 * policy.config.n_obs_steps
-    cached = torch.stack([policy._track_cache[k] for k in sorted(policy._track_cache)])
+    entries = policy.track_model.cache.entries
+    assert sorted(entries) == [(0, i) for i in (48, 49, 50, 148, 149, 150)]
+    cached = torch.stack([entries[k][0] for k in sorted(entries)])
     frames = torch.stack([batch["observation.images.front"][i, j] for i in range(2) for j in range(3)])
-    fresh = policy._predict_tracks(frames[:, None], batch[OBS_LANGUAGE_EMBEDDING].repeat_interleave(3, 0))
+    fresh = policy.track_model.predict_grid(frames[:, None], batch[OBS_LANGUAGE_EMBEDDING].repeat_interleave(3, 0))
     torch.testing.assert_close(cached, fresh)
 
 
@@ -126,9 +132,9 @@ def test_preprocessor_resizes_training_windows_and_embeds_tasks(tmp_path):
     assert batch[OBS_LANGUAGE_EMBEDDING].shape == (2, 384)
 
 
-def test_window_frame_indices_follow_lerobot_padding():
+def test_history_frame_indices_follow_lerobot_padding():
     pad = torch.tensor([[True, True, False, False], [False, False, False, False]])
-    out = window_frame_indices(torch.tensor([11, 50]), pad)
+    out = history_frame_indices(torch.tensor([11, 50]), pad)
     assert out.tolist() == [[10, 10, 10, 11], [47, 48, 49, 50]]
 
 
@@ -174,7 +180,7 @@ def test_save_publish_load_round_trip_gives_identical_actions(tmp_path):
         path.unlink()
     track_dir.rmdir()
     loaded = MATEPolicy.from_pretrained(published)
-    assert json.loads((published / "config.json").read_text())["track_model_path"] is None
+    assert json.loads((published / "config.json").read_text())["track_model_path"] == str(track_dir)
     assert bool(loaded.track_model_loaded)
     for seed in range(3):
         torch.testing.assert_close(loaded.select_action(observation(loaded, seed)), policy.select_action(observation(policy, seed)))

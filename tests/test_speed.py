@@ -56,7 +56,7 @@ def plain_action(policy, history: list[dict]) -> torch.Tensor:
     images = torch.stack([torch.cat([obs[key] for key in cfg.image_features]) for obs in window])  # (H, V, 3, S, S)
     h, v = images.shape[:2]
     text = window[-1][OBS_LANGUAGE_EMBEDDING]
-    queries = policy.track_queries.expand(h * v, -1, -1)
+    queries = policy.track_model.queries.expand(h * v, -1, -1)
     tracks = policy.track_model(images.flatten(0, 1), queries, text.expand(h * v, -1))[0]
     tracks = tracks.unflatten(0, (h, v))  # (H, V, T, N, 2)
     spatial = policy.model.encode_steps(images, text.expand(h, -1), tracks)  # (H, d_t)

@@ -1,7 +1,7 @@
 """Configuration of the MATE policy (stage 2), LeRobot policy type ``mate``."""
 
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+import logging
+from dataclasses import dataclass, field
 
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import FeatureType, NormalizationMode
@@ -30,16 +30,24 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
 
     Args:
         track_model_path: a ``mate_track`` checkpoint directory (or hub id) whose frozen weights and
-            config are copied into this policy when training starts. Saved checkpoints carry them, so
-            loading never reads this path again (it is kept as ``track_model_source``).
-        track_model_source: where the frozen trajectory model came from (informational).
+            config are copied into this policy when training starts. Saved checkpoints carry them and
+            keep this field as a record of where they came from: loading one never reads the path again.
+        track_model_source: deprecated alias of ``track_model_path`` (older checkpoints' config.json
+            holds the location under this name; it is read into ``track_model_path``).
         track_transformer: the trajectory model's architecture; filled from ``track_model_path``.
         use_tracks: false trains the BC baseline of the paper's Table 1 (no trajectory model).
         use_language_token: add a task-embedding token to the spatial transformer; None means
             ``not use_tracks`` (ATM's policy sees the task only through the predicted tracks).
-        query_grid: the trajectory model is queried on ATM's double grid: 2 * query_grid^2 points.
-        cache_track_predictions: in training, keep each dataset frame's predicted tracks (the model is
-            frozen and its input is not augmented, so they never change) instead of recomputing them.
+        query_grid: the trajectory model is queried on ATM's double grid: 2 * query_grid^2 points, which
+            must equal the trajectory model's ``num_track_points`` (ATM: 4, i.e. 32 points).
+        cache_track_predictions: in training, keep each dataset frame's predicted tracks in host memory
+            (the model is frozen, so they only change when the frame does) instead of recomputing them.
+            Entries are keyed by (``dataset_index``, frame ``index``) and checked against the frame's
+            pixels: frames that change between visits (LeRobot's ``--dataset.image_transforms.enable=true``)
+            turn the cache off with a warning, and the model then sees every transformed frame.
+        track_cache_max_frames: most frames the cache holds; later ones are predicted at every step. A
+            frame takes cameras x ``num_track_ts`` x points x 2 floats: 8 KiB with two cameras at ATM's
+            sizes, so the default 100_000 frames bound it to ~0.8 GiB.
         n_obs_steps: history window of the temporal transformer (ATM: 10).
         chunk_size: actions predicted per step; n_action_steps: how many of them are executed before
             the policy is queried again (ATM: 1 and 1; ACT-style chunking with larger values).
@@ -63,6 +71,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     use_language_token: bool | None = None
     query_grid: int = 4
     cache_track_predictions: bool = True
+    track_cache_max_frames: int = 100_000
 
     n_obs_steps: int = 10
     chunk_size: int = 1
@@ -112,13 +121,20 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             )
         if self.n_obs_steps < 1:
             raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")
+        if self.track_cache_max_frames < 1:
+            raise ValueError(
+                f"`track_cache_max_frames` must be >= 1, got {self.track_cache_max_frames} "
+                "(--policy.cache_track_predictions=false turns the cache off)."
+            )
         if self.use_language_token is None:
             self.use_language_token = not self.use_tracks
-
-    def _save_pretrained(self, save_directory: Path) -> None:
-        # The checkpoint carries the trajectory model, so loading it must never need the stage-1 run.
-        source = self.track_model_source or self.track_model_path
-        super(MATEConfig, replace(self, track_model_path=None, track_model_source=source))._save_pretrained(save_directory)
+        if self.track_model_source is not None:
+            logging.warning(
+                "`track_model_source` is deprecated: it is read as `track_model_path` (checkpoints written by "
+                "older versions hold it; saving the policy again writes `track_model_path`)."
+            )
+            self.track_model_path = self.track_model_path or self.track_model_source
+            self.track_model_source = None
 
     @property
     def num_query_points(self) -> int:

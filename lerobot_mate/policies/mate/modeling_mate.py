@@ -5,7 +5,6 @@ spatial transformer; a block-causal temporal transformer runs over the history w
 reads the action token and the raw predicted track coordinates (late fusion).
 """
 
-import copy
 from collections import deque
 from pathlib import Path
 
@@ -18,20 +17,23 @@ from torch import Tensor, nn
 from lerobot_mate.augment import random_shift
 from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig
-from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig
-from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy, TrackTransformer, sincos_1d
+from lerobot_mate.policies.mate.track_guidance import build_track_guidance, window_frame_keys
+from lerobot_mate.policies.mate_track.modeling_mate_track import WeightsFileErrors, check_task_strings, sincos_1d
+from lerobot_mate.processor_steps import check_policy_inputs
 from lerobot_mate.telemetry import TelemetryLog
-from lerobot_mate.tracks.queries import double_grid
 from lerobot_mate.transformer import RoutingSummary, Transformer
 
+HUB_DOWNLOAD_ARGS = ("force_download", "resume_download", "proxies", "token", "cache_dir", "local_files_only", "revision")
 
-class MATEPolicy(PreTrainedPolicy):
-    """LeRobot wrapper: frozen trajectory model, history queues, loss bookkeeping."""
+
+class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
+    """LeRobot wrapper: history queues, input checks, loss bookkeeping; the frozen trajectory model is a
+    ``TrackGuidance`` (``track_guidance.py``)."""
 
     config_class = MATEConfig
     name = "mate"
 
-    def __init__(self, config: MATEConfig, **kwargs):
+    def __init__(self, config: MATEConfig, dataset_meta=None, **kwargs):
         if not isinstance(config, MATEConfig):
             raise TypeError(
                 f"MATEPolicy needs a `mate` config, got a `{getattr(config, 'type', type(config).__name__)}` one: "
@@ -40,23 +42,11 @@ class MATEPolicy(PreTrainedPolicy):
         super().__init__(config)
         config.validate_features()
         self.config = config
-
-        track_source = None
-        # A fresh run copies the stage-1 model in; a checkpoint (pretrained_path) already carries it.
-        if config.use_tracks and config.track_model_path and config.pretrained_path is None:
-            track_source = load_track_policy(config.track_model_path)
-            config.track_transformer = copy.deepcopy(track_source.config.track_transformer)
-            config.track_model_source = str(config.track_model_path)
-            config.validate_features()
-        self.track_model = TrackTransformer(config.track_transformer) if config.use_tracks else None
-        if self.track_model is not None:
-            if track_source is not None:
-                self.track_model.load_state_dict(track_source.model.state_dict())
-            self.track_model.requires_grad_(False).eval()
+        if config.use_tracks or config.use_language_token:
+            check_task_strings(dataset_meta, self.name)
+        self.track_model, loaded = build_track_guidance(config)
         # Saved with the weights, so a checkpoint knows its trajectory model is the trained one.
-        self.register_buffer("track_model_loaded", torch.tensor(track_source is not None))
-        # ATM queries the frozen model on its fixed double grid (method.md §1.5).
-        self.register_buffer("track_queries", torch.from_numpy(double_grid(config.query_grid)), persistent=False)
+        self.register_buffer("track_model_loaded", torch.tensor(loaded))
 
         state = config.robot_state_feature
         self.model = MATEModel(
@@ -67,8 +57,26 @@ class MATEPolicy(PreTrainedPolicy):
             num_track_ts=config.track_transformer.num_track_ts,
         )
         self.telemetry = TelemetryLog("mate", config.telemetry_path, config.telemetry_every)
-        self._track_cache: dict[int, Tensor] = {}
         self.reset()
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None, **kwargs):
+        """LeRobot's loading, plus: the checkpoint's own trajectory model is used (``track_model_path`` is
+        not read again), and an env or dataset whose action has another shape is a clear error."""
+        saved = PreTrainedConfig.from_pretrained(
+            pretrained_name_or_path, **{k: kwargs[k] for k in HUB_DOWNLOAD_ARGS if k in kwargs}
+        )
+        if config is None:
+            config = saved
+        saved_action, action = saved.action_feature, config.action_feature
+        if saved_action is not None and action is not None and tuple(saved_action.shape) != tuple(action.shape):
+            raise ValueError(
+                f"The policy at {str(pretrained_name_or_path)!r} outputs `{ACTION}` of shape {tuple(saved_action.shape)}, "
+                f"but the env or dataset it is used with has `{ACTION}` of shape {tuple(action.shape)}."
+            )
+        if config.pretrained_path is None:  # as LeRobot's --policy.path sets it
+            config.pretrained_path = Path(pretrained_name_or_path)
+        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -110,12 +118,21 @@ class MATEPolicy(PreTrainedPolicy):
         without tracks. For drawing them over the frames (``scripts/render_policy_tracks.py``)."""
         return self._history[-1][2] if self._history else None
 
+    def _check_inputs(self, batch: dict[str, Tensor]) -> None:
+        """Cameras and state against the policy's, and finite values: clear errors before any use."""
+        state = self.config.robot_state_feature
+        check_policy_inputs(batch, list(self.config.image_features), tuple(state.shape) if state is not None else None)
+        check_finite(batch)
+
     def _observe(self, batch: dict[str, Tensor]) -> None:
         """Encodes only the current step; earlier steps' encodings are reused from the history."""
-        check_finite(batch)
+        if not self._history:  # an episode's first observation
+            self._check_inputs(batch)
+        else:
+            check_finite(batch)
         images = torch.stack([batch[key] for key in self.config.image_features], dim=1)  # (B, V, 3, S, S)
         text = batch.get(OBS_LANGUAGE_EMBEDDING)
-        tracks = self._predict_tracks(images, text) if self.track_model is not None else None
+        tracks = self.track_model.predict_grid(images, text) if self.track_model is not None else None
         spatial = self.model.encode_steps(images, text, tracks)  # (B, d_t)
         self._history.append((spatial, batch.get(OBS_STATE), tracks))
 
@@ -127,13 +144,6 @@ class MATEPolicy(PreTrainedPolicy):
         tracks = torch.stack([t for _, _, t in steps], dim=1) if steps[0][2] is not None else None
         return self.model.decode(spatial, state, tracks, last_step_only=True)[:, -1]
 
-    def _predict_tracks(self, images: Tensor, text: Tensor) -> Tensor:
-        """(M, V, 3, S, S) frames -> (M, V, T, N, 2): one batched trajectory-model call for all cameras."""
-        m, v = images.shape[:2]
-        queries = self.track_queries.unsqueeze(0).expand(m * v, -1, -1)
-        tracks = self.track_model.predict(images.flatten(0, 1), queries, text.repeat_interleave(v, dim=0))
-        return tracks.unflatten(0, (m, v))
-
     # ----- training --------------------------------------------------------------------------------
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         cfg = self.config
@@ -142,11 +152,15 @@ class MATEPolicy(PreTrainedPolicy):
                 "`use_tracks=true` needs a trained trajectory model: pass --policy.track_model_path=<stage-1 "
                 "run>/checkpoints/last/pretrained_model, or --policy.use_tracks=false for the BC baseline."
             )
-        check_finite(batch)
+        self._check_inputs(batch)
         images = torch.stack([batch[key] for key in cfg.image_features], dim=2)  # (B, H, V, 3, S, S)
         b, h, v = images.shape[:3]
         text = batch.get(OBS_LANGUAGE_EMBEDDING)
-        tracks = self._window_tracks(images, text, batch) if self.track_model is not None else None
+        tracks = None
+        if self.track_model is not None:
+            # Cached per dataset frame in training only: evaluation batches need not come from a dataset.
+            keys = window_frame_keys(batch, self._window_pad(batch)) if self.training else None
+            tracks = self.track_model.predict_windows(images, text, keys)  # (B, H, V, T, N, 2)
 
         if self.training and cfg.augment_shift > 0:
             # One shift per sample and camera for the whole window; the trajectory model saw the raw frames.
@@ -170,24 +184,6 @@ class MATEPolicy(PreTrainedPolicy):
         if self.training:
             self.telemetry.record(info)
         return loss, info
-
-    def _window_tracks(self, images: Tensor, text: Tensor, batch: dict[str, Tensor]) -> Tensor:
-        """Predicted tracks of every window frame (B, H, V, T, N, 2), cached per dataset frame index."""
-        b, h = images.shape[:2]
-        frames = images.flatten(0, 1)
-        text = text.repeat_interleave(h, dim=0)
-        if not (self.training and self.config.cache_track_predictions and "index" in batch):
-            return self._predict_tracks(frames, text).unflatten(0, (b, h))
-        keys = window_frame_indices(batch["index"], self._window_pad(batch)).flatten().tolist()
-        missing: dict[int, int] = {}  # frame index -> first row showing it
-        for row, key in enumerate(keys):
-            if key not in self._track_cache:
-                missing.setdefault(key, row)
-        if missing:
-            rows = torch.tensor(list(missing.values()), device=frames.device)
-            for key, tracks in zip(missing, self._predict_tracks(frames[rows], text[rows]), strict=True):
-                self._track_cache[key] = tracks
-        return torch.stack([self._track_cache[key] for key in keys]).unflatten(0, (b, h))
 
     def _window_pad(self, batch: dict[str, Tensor]) -> Tensor:
         key = f"{next(iter(self.config.image_features))}_is_pad"
@@ -240,7 +236,6 @@ class MATEModel(nn.Module):
         if self.language_embed is not None:
             tokens.append(self.language_embed(text).unsqueeze(1))
         hidden = self.spatial(torch.cat(tokens, dim=1))
-        self._spatial_routing = self.spatial.routing_summary()
         return self.spatial_out(hidden[:, 0])
 
     def decode(
@@ -264,7 +259,7 @@ class MATEModel(nn.Module):
 
     def routing_summary(self) -> RoutingSummary:
         """Aux loss and balance of the MoE layers of both transformers from the last forward."""
-        spatial, temporal = self._spatial_routing, self.temporal.routing_summary()
+        spatial, temporal = self.spatial.routing_summary(), self.temporal.routing_summary()
         depth = self.cfg.spatial_depth
         return RoutingSummary(
             spatial.aux_loss + temporal.aux_loss,
@@ -298,38 +293,8 @@ def mlp(in_dim: int, hidden: int, layers: int, out_dim: int) -> nn.Sequential:
     return nn.Sequential(*blocks, nn.Linear(dims[-1], out_dim))
 
 
-def window_frame_indices(index: Tensor, pad: Tensor) -> Tensor:
-    """Dataset frame index of every window step: (B,) current index, (B, H) padding -> (B, H).
-
-    LeRobot clamps a window that starts before its episode to the episode's first frame and flags those
-    steps as padding, so a padded step shows the same frame as the first real one.
-    """
-    h = pad.shape[1]
-    indices = index[:, None] + torch.arange(1 - h, 1, device=index.device)
-    first_real = torch.where(pad, indices.new_full((), 2**62), indices).min(dim=1, keepdim=True).values
-    return torch.maximum(indices, first_real)
-
-
 def check_finite(batch: dict[str, Tensor]) -> None:
     """A NaN or inf in an input would silently poison the weights or the robot's command."""
     for key, value in batch.items():
         if isinstance(value, Tensor) and value.is_floating_point() and not torch.isfinite(value).all():
             raise ValueError(f"`{key}` contains NaN or inf values: check the dataset or the env's observation.")
-
-
-def load_track_policy(path: str | Path) -> MATETrackPolicy:
-    """The stage-1 model at ``path``, with clear errors for a missing path or another policy type."""
-    local = Path(path)
-    if local.exists() and not (local / "config.json").is_file():
-        raise FileNotFoundError(f"`track_model_path` {str(path)!r} has no config.json: not a checkpoint directory.")
-    try:
-        config = PreTrainedConfig.from_pretrained(str(path))
-    except Exception as error:
-        raise FileNotFoundError(
-            f"`track_model_path` {str(path)!r} could not be loaded ({error}). Pass the stage-1 run's "
-            "checkpoints/last/pretrained_model directory."
-        ) from error
-    if not isinstance(config, MATETrackConfig):
-        raise ValueError(f"`track_model_path` {str(path)!r} holds a `{config.type}` policy, not a `mate_track` model.")
-    config.device = "cpu"
-    return MATETrackPolicy.from_pretrained(str(path), config=config)

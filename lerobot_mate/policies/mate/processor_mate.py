@@ -6,7 +6,12 @@ import torch
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline
 
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig
-from lerobot_mate.processor_steps import ImageResizeProcessorStep, TextEmbeddingProcessorStep, build_policy_pipelines
+from lerobot_mate.processor_steps import (
+    ImageResizeProcessorStep,
+    PolicyInputsCheckProcessorStep,
+    TextEmbeddingProcessorStep,
+    build_policy_pipelines,
+)
 
 
 def make_mate_pre_post_processors(
@@ -16,12 +21,17 @@ def make_mate_pre_post_processors(
     PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
-    """Rename -> batch -> device -> resize frames -> task-string embedding -> normalise; unnormalise -> CPU."""
+    """Rename -> batch -> device -> check cameras and state -> resize frames -> task-string embedding ->
+    normalise; unnormalise -> CPU."""
     track_transformer = config.track_transformer
+    state = config.robot_state_feature
     return build_policy_pipelines(
         config,
         dataset_stats,
         [
+            PolicyInputsCheckProcessorStep(
+                cameras=list(config.image_features), state_shape=list(state.shape) if state is not None else None
+            ),
             ImageResizeProcessorStep(size=config.image_size),
             TextEmbeddingProcessorStep(
                 text_encoder=track_transformer.text_encoder,

@@ -20,7 +20,8 @@ class TrackTransformerConfig:
     (193 tokens for 32 points, 128 px, patch 16), with the FFNs given by ``moe``.
 
     Args:
-        image_size: square input size in pixels; dataset frames must have this size.
+        image_size: square input size in pixels; the pre-processor resizes every camera's frames to it
+            (non-square ones too: tracks are x / width and y / height, so the labels stay valid).
         patch_size: image patch size (pixels).
         num_track_ts: T, the number of future steps predicted per point (the current one included).
         track_patch_size: steps per track token (T must be divisible by it).
@@ -82,7 +83,7 @@ class MATETrackConfig(AdamWCosinePreset, PreTrainedConfig):
     camera is used; each (frame, camera) pair is one training sample, as in ATM.
 
     The fields you most likely change: ``track_transformer.moe`` (the routing design; presets in
-    ``configs/policy/``), ``track_transformer.image_size`` (must match the dataset), ``optimizer_lr``.
+    ``configs/policy/``), ``track_transformer.image_size`` (frames are resized to it), ``optimizer_lr``.
 
     Args:
         track_transformer: the architecture (see ``TrackTransformerConfig``).
@@ -138,19 +139,12 @@ class MATETrackConfig(AdamWCosinePreset, PreTrainedConfig):
             raise ValueError(f"`mask_ratio` must be in [0, 1), got {self.mask_ratio}.")
 
     def validate_features(self) -> None:
-        """Every camera needs its track features, at the configured image size; records the cameras."""
+        """Every camera needs its track features (of any frame size: the pre-processor resizes frames to
+        ``track_transformer.image_size``, and tracks are normalised coordinates); records the cameras."""
         cfg = self.track_transformer
         if not self.image_features:
             raise ValueError("`mate_track` needs at least one camera feature `observation.images.<cam>`.")
-        for key, feature in self.image_features.items():
-            cam = camera_name(key)
-            expected = (3, cfg.image_size, cfg.image_size)
-            if tuple(feature.shape) != expected:
-                raise ValueError(
-                    f"`{key}` has shape {tuple(feature.shape)} but `track_transformer.image_size` is "
-                    f"{cfg.image_size} (expected {expected}); set --policy.track_transformer.image_size to "
-                    "the dataset's size, or regenerate the dataset at that size."
-                )
+        for key in self.image_features:
             tracks_key, vis_key = track_feature_keys(key)
             tracks, vis = self.input_features.get(tracks_key), self.input_features.get(vis_key)
             if tracks is None or vis is None:

@@ -5,11 +5,14 @@ track over the next T steps (method.md §1.3, paper §3.1: z_traj = Phi([z_img, 
 """
 
 import math
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F  # noqa: N812
 from einops import rearrange
+from lerobot.datasets.utils import DEFAULT_TASKS_PATH
 from lerobot.policies.pretrained import PreTrainedPolicy
+from safetensors import SafetensorError
 from torch import Tensor, nn
 
 from lerobot_mate.augment import color_jitter, random_shift
@@ -20,15 +23,44 @@ from lerobot_mate.text_encoder import load_text_encoder
 from lerobot_mate.transformer import Transformer
 
 
-class MATETrackPolicy(PreTrainedPolicy):
+class WeightsFileErrors:
+    """Mixed into a ``PreTrainedPolicy``: a weights file that cannot be read is named in the error
+    (safetensors' own message, e.g. "incomplete metadata" for a truncated file, names none)."""
+
+    @classmethod
+    def _load_as_safetensor(cls, model, model_file: str, map_location: str, strict: bool):
+        try:
+            return super()._load_as_safetensor(model, model_file, map_location, strict)
+        except (SafetensorError, OSError) as error:
+            raise ValueError(
+                f"Could not read the weights file {model_file} ({error}): it is truncated or corrupt. "
+                "Copy the checkpoint directory again, or use another checkpoint of the run."
+            ) from error
+
+
+def check_task_strings(dataset_meta, policy_type: str) -> None:
+    """An empty task string would train a model that cannot tell tasks apart, without a warning."""
+    if dataset_meta is None or getattr(dataset_meta, "tasks", None) is None:
+        return
+    empty = [int(row.task_index) for task, row in dataset_meta.tasks.iterrows() if not str(task).strip()]
+    if empty:
+        raise ValueError(
+            f"The dataset at {dataset_meta.root} has an empty task string (task_index {empty} in "
+            f"{Path(dataset_meta.root) / DEFAULT_TASKS_PATH}), but `{policy_type}` is conditioned on the task's "
+            "language embedding: record every episode with a task description (`task` in add_frame)."
+        )
+
+
+class MATETrackPolicy(WeightsFileErrors, PreTrainedPolicy):
     """LeRobot wrapper: samples (frame, camera) pairs and query points from a batch, computes the loss."""
 
     config_class = MATETrackConfig
     name = "mate_track"
 
-    def __init__(self, config: MATETrackConfig, **kwargs):
+    def __init__(self, config: MATETrackConfig, dataset_meta=None, **kwargs):
         super().__init__(config)
         config.validate_features()
+        check_task_strings(dataset_meta, self.name)
         self.config = config
         self.model = TrackTransformer(config.track_transformer)
         self.telemetry = TelemetryLog("mate_track", config.telemetry_path, config.telemetry_every)
@@ -57,8 +89,7 @@ class MATETrackPolicy(PreTrainedPolicy):
 
         predicted, patches, _ = self.model(images, tracks[:, 0], text, mask_ratio=cfg.mask_ratio if self.training else 0.0)
 
-        weight = torch.where(vis > 0.5, 1.0, cfg.occluded_track_weight).unsqueeze(-1)  # (B*V, T, N, 1)
-        track_loss = (weight * (predicted - tracks) ** 2).sum() / (weight.sum() * 2).clamp(min=1e-8)
+        track_loss = visibility_weighted_mse(predicted, tracks, vis, cfg.occluded_track_weight)
         image_loss = F.mse_loss(patches, patchify(images, self.model.cfg.patch_size))
         routing = self.model.transformer.routing_summary()
         loss = cfg.track_loss_weight * track_loss + cfg.image_loss_weight * image_loss + routing.aux_loss
@@ -209,6 +240,15 @@ def sample_visible_points(tracks: Tensor, vis: Tensor, num_points: int) -> tuple
     tracks = tracks.gather(2, index[:, None, :, None].expand(-1, horizon, -1, 2))
     vis = vis.gather(2, index[:, None, :].expand(-1, horizon, -1))
     return tracks, vis
+
+
+def visibility_weighted_mse(predicted: Tensor, tracks: Tensor, vis: Tensor, occluded_weight: float) -> Tensor:
+    """Track MSE with occluded points down-weighted: (B, T, N, 2) tracks, (B, T, N) visibility -> scalar.
+
+    Normalised by the sum of the weights, a weighted mean: its scale does not depend on how many points
+    a batch has occluded (see ``MATETrackConfig.occluded_track_weight``)."""
+    weight = torch.where(vis > 0.5, 1.0, occluded_weight).unsqueeze(-1)  # (B, T, N, 1)
+    return (weight * (predicted - tracks) ** 2).sum() / (weight.sum() * 2).clamp(min=1e-8)
 
 
 def patchify(images: Tensor, patch_size: int) -> Tensor:

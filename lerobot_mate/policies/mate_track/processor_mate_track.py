@@ -6,7 +6,7 @@ import torch
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline
 
 from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig
-from lerobot_mate.processor_steps import TextEmbeddingProcessorStep, build_policy_pipelines
+from lerobot_mate.processor_steps import ImageResizeProcessorStep, TextEmbeddingProcessorStep, build_policy_pipelines
 
 
 def make_mate_track_pre_post_processors(
@@ -16,12 +16,13 @@ def make_mate_track_pre_post_processors(
     PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
-    """Rename -> batch -> device -> task-string embedding -> normalise (identity by default)."""
+    """Rename -> batch -> device -> resize frames -> task-string embedding -> normalise (identity by default)."""
     track_transformer = config.track_transformer
     return build_policy_pipelines(
         config,
         dataset_stats,
         [
+            ImageResizeProcessorStep(size=track_transformer.image_size),
             TextEmbeddingProcessorStep(
                 text_encoder=track_transformer.text_encoder,
                 text_pooling=track_transformer.text_pooling,
