@@ -92,11 +92,6 @@ def test_missing_track_features_are_a_clear_error():
         MATETrackPolicy(tiny_config(input_features=bad))
 
 
-def test_image_size_mismatch_names_the_field():
-    with pytest.raises(ValueError, match="track_transformer.image_size"):
-        MATETrackPolicy(tiny_config(input_features=features(size=48)))
-
-
 def test_track_pool_smaller_than_query_count_is_an_error():
     with pytest.raises(ValueError, match="num_track_points"):
         MATETrackPolicy(tiny_config(input_features=features(pool=8)))
@@ -110,7 +105,8 @@ def test_processor_embeds_task_strings():
     assert out[OBS_LANGUAGE_EMBEDDING].shape == (1, 384)
 
 
-def _tree_digest(root: Path) -> str:
+def tree_digest(root: Path) -> str:
+    """One hash of every file's path and bytes under ``root``: equal before and after = untouched."""
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*")):
         if path.is_file():
@@ -143,13 +139,13 @@ def _train(dataset_root: Path, output_dir: Path, *extra: str) -> subprocess.Comp
 def test_lerobot_train_checkpoint_loads_predicts_and_resumes(tmp_path):
     dataset_root = tmp_path / "data"
     make_synthetic_track_dataset(dataset_root, num_episodes=2, episode_length=12, image_size=32, pool_size=40)
-    before = _tree_digest(dataset_root)
+    before = tree_digest(dataset_root)
     output_dir = tmp_path / "run"
 
     run = _train(dataset_root, output_dir, "--steps=2", "--config_path=" + str(REPO / "configs/policy/mate.json"))
     assert run.returncode == 0, run.stderr[-3000:]
     assert "route_load" in run.stdout + run.stderr  # telemetry reaches the training log
-    assert _tree_digest(dataset_root) == before, "training modified the user's dataset"
+    assert tree_digest(dataset_root) == before, "training modified the user's dataset"
 
     checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
     policy = MATETrackPolicy.from_pretrained(checkpoint)

@@ -93,7 +93,11 @@ class MATETrackConfig(AdamWCosinePreset, PreTrainedConfig):
             reconstruction MSE (ATM: 10 and 1).
         occluded_track_weight: weight of points not visible at a step in the track loss. ATM trains
             with 1.0 (visibility ignored) and validates with 0.1; we default to 0.1 because Lucas-Kanade
-            labels hold a lost point at its last position, which is not where it is.
+            labels hold a lost point at its last position, which is not where it is. The track loss is
+            the weighted mean (divided by the sum of the weights; ATM's ``mean`` divides by the number
+            of points, the same when every weight is 1): the track term keeps its scale, and so the
+            10 : 1 balance with the image term, in a batch with many occluded points, where ATM's would
+            shrink by the batch's share of visible points.
         augment_shift: random shift in pixels (replicate pad, crop) applied to frame and tracks alike.
         augment_color: strength of a random brightness/contrast jitter (0 = off).
         augment_prob: probability that a sample is augmented (ATM: 0.9).

@@ -246,7 +246,7 @@ def visibility_weighted_mse(predicted: Tensor, tracks: Tensor, vis: Tensor, occl
     """Track MSE with occluded points down-weighted: (B, T, N, 2) tracks, (B, T, N) visibility -> scalar.
 
     Normalised by the sum of the weights, a weighted mean: its scale does not depend on how many points
-    a batch has occluded (see ``MATETrackConfig.occluded_track_weight``)."""
+    a batch has occluded (why: ``MATETrackConfig.occluded_track_weight``)."""
     weight = torch.where(vis > 0.5, 1.0, occluded_weight).unsqueeze(-1)  # (B, T, N, 1)
     return (weight * (predicted - tracks) ** 2).sum() / (weight.sum() * 2).clamp(min=1e-8)
 
