@@ -41,14 +41,13 @@ def is_camera_key(key: str) -> bool:
 
 
 def check_policy_inputs(observation: dict[str, Any], cameras: list[str], state_shape: tuple[int, ...] | None) -> None:
-    """Raises a ValueError naming every camera the policy needs but ``observation`` lacks (and the ones it
-    has instead) and a state of another shape; batch and window dimensions lead, the feature's trail."""
+    """Raises a ValueError naming every camera the policy needs but ``observation`` lacks (and the cameras
+    it has instead) and a state of another shape; batch and window dimensions lead, the feature's trail."""
     problems = []
-    given = sorted(key for key in observation if is_camera_key(key))
     missing = [key for key in cameras if key not in observation]
     if missing:
-        extra = [key for key in given if key not in cameras]
-        problems.append(f"missing cameras {missing} (it has {given}, of which {extra} are not the policy's)")
+        extra = sorted(key for key in observation if is_camera_key(key) and key not in cameras)
+        problems.append(f"missing cameras {missing}" + (f", extra cameras {extra} the policy does not read" if extra else ""))
     if state_shape is not None:
         state = observation.get(OBS_STATE)
         expected = tuple(state_shape)

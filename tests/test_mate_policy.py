@@ -47,7 +47,7 @@ def save_track_model(directory: Path, cameras=("front",), **overrides) -> Path:
         features[vis_key] = PolicyFeature(FeatureType.STATE, (16, 40))
     config = MATETrackConfig(
         device="cpu", input_features=features, track_transformer=TrackTransformerConfig(**TRACK),
-        num_track_points=2 * POLICY["query_grid"] ** 2, **overrides,
+        **{"num_track_points": 2 * POLICY["query_grid"] ** 2, **overrides},
     )  # fmt: skip
     MATETrackPolicy(config).save_pretrained(directory)
     return directory

@@ -31,10 +31,12 @@ def preset_moe(name: str) -> MoEConfig:
     return MoEConfig(**preset_policy_fields(name)["track_transformer"]["moe"])
 
 
-def features(cameras=("front",), size=32, horizon=16, pool=40) -> dict[str, PolicyFeature]:
+def features(cameras=("front",), size: int | tuple[int, int] = 32, horizon=16, pool=40) -> dict[str, PolicyFeature]:
+    """Stage-1 features of ``cameras``, frames ``size`` (square) or (height, width) pixels."""
+    height, width = size if isinstance(size, tuple) else (size, size)
     out = {}
     for cam in cameras:
-        out[f"observation.images.{cam}"] = PolicyFeature(FeatureType.VISUAL, (3, size, size))
+        out[f"observation.images.{cam}"] = PolicyFeature(FeatureType.VISUAL, (3, height, width))
         out[f"observation.tracks.{cam}"] = PolicyFeature(FeatureType.STATE, (horizon, pool, 2))
         out[f"observation.track_vis.{cam}"] = PolicyFeature(FeatureType.STATE, (horizon, pool))
     return out
