@@ -188,6 +188,19 @@ def test_save_publish_load_round_trip_gives_identical_actions(tmp_path):
         publish_checkpoint(tmp_path / "ckpt", tmp_path / "published")
 
 
+def test_checkpoint_of_an_older_version_with_track_model_source_still_loads(tmp_path):
+    """Older versions saved the stage-1 location as `track_model_source` (and `track_model_path` null)."""
+    policy = make_policy(save_track_model(tmp_path / "track")).eval()
+    policy.save_pretrained(tmp_path / "ckpt")
+    config_file = tmp_path / "ckpt" / "config.json"
+    saved = json.loads(config_file.read_text())
+    saved |= {"track_model_path": None, "track_model_source": str(tmp_path / "gone")}  # the stage-1 run is gone
+    config_file.write_text(json.dumps(saved))
+    loaded = MATEPolicy.from_pretrained(tmp_path / "ckpt")
+    assert loaded.config.track_model_path == str(tmp_path / "gone") and loaded.config.track_model_source is None
+    torch.testing.assert_close(loaded.select_action(observation(loaded)), policy.select_action(observation(policy)))
+
+
 def test_bad_track_model_path_and_camera_mismatch_are_clear_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="track_model_path"):
         make_policy(tmp_path / "missing")

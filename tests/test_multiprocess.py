@@ -25,7 +25,8 @@ from lerobot_mate.policies.mate.modeling_mate import MATEPolicy
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 
 BIN = Path(sys.executable).parent
-# 4 query points: 16 track + 16 image + 1 text tokens per sample, far fewer than the 64 experts.
+# 8 query points (POLICY's query grid: 2 * 2^2): 32 track + 16 image + 1 text tokens per sample, fewer than
+# the 64 experts.
 TRACK_MOE = {"router": "cosine", "num_experts": 64, "top_k": 1, "sub_tokens": 1}
 POLICY_MOE = {"router": "cosine", "num_experts": 128, "top_k": 1, "sub_tokens": 1}
 
@@ -61,7 +62,7 @@ def test_two_process_training_with_empty_experts_gives_loadable_checkpoints(tmp_
     dataset = tmp_path / "data"
     make_synthetic_track_dataset(dataset, num_episodes=2, episode_length=8, image_size=32, pool_size=40)
 
-    stage1 = launch("mate_track", dataset, tmp_path / "track", "--policy.num_track_points=4",
+    stage1 = launch("mate_track", dataset, tmp_path / "track", f"--policy.num_track_points={2 * POLICY['query_grid'] ** 2}",
                     *flags("track_transformer.", TRACK), *flags("track_transformer.moe.", TRACK_MOE))  # fmt: skip
     assert stage1.returncode == 0, stage1.stderr[-3000:]
     assert "Effective batch size: 1 x 2 = 2" in stage1.stdout + stage1.stderr, "did not train on two processes"
