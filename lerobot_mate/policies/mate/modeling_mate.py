@@ -159,7 +159,8 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         tracks = None
         if self.track_model is not None:
             # Cached per dataset frame in training only: evaluation batches need not come from a dataset.
-            keys = window_frame_keys(batch, self._window_pad(batch)) if self.training else None
+            camera = next(iter(cfg.image_features))
+            keys = window_frame_keys(batch, camera, h) if self.training else None
             tracks = self.track_model.predict_windows(images, text, keys)  # (B, H, V, T, N, 2)
 
         if self.training and cfg.augment_shift > 0:
@@ -184,12 +185,6 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         if self.training:
             self.telemetry.record(info)
         return loss, info
-
-    def _window_pad(self, batch: dict[str, Tensor]) -> Tensor:
-        key = f"{next(iter(self.config.image_features))}_is_pad"
-        if key in batch:
-            return batch[key]
-        return torch.zeros(batch["index"].shape[0], self.config.n_obs_steps, dtype=torch.bool, device=batch["index"].device)
 
 
 class MATEModel(nn.Module):

@@ -138,14 +138,18 @@ class TrackCache:
             )
 
 
-def window_frame_keys(batch: dict[str, Tensor], pad: Tensor) -> list[tuple[int, int]] | None:
-    """(dataset, frame index) of every window step, batch-major; None without LeRobot's ``index``.
+def window_frame_keys(batch: dict[str, Tensor], camera: str, history: int) -> list[tuple[int, int]] | None:
+    """(dataset, frame index) of every step of the ``history``-long windows, batch-major; None without
+    LeRobot's ``index``. ``camera``'s ``_is_pad`` mask says which steps LeRobot padded.
 
     ``dataset_index`` is what LeRobot's ``MultiLeRobotDataset`` adds to tell its datasets apart (their
     ``index`` columns overlap); a single ``LeRobotDataset`` has none, and is dataset 0.
     """
     if "index" not in batch:
         return None
+    pad = batch.get(f"{camera}_is_pad")
+    if pad is None:
+        pad = torch.zeros(batch["index"].shape[0], history, dtype=torch.bool, device=batch["index"].device)
     frames = history_frame_indices(batch["index"], pad)  # (B, H)
     dataset = batch.get("dataset_index", torch.zeros_like(batch["index"]))
     dataset = dataset.view(-1, 1).expand_as(frames)
