@@ -163,7 +163,7 @@ def measure_latency(variants: list[InferenceVariant], calls: int, warmup: int) -
 
 
 def profile_overrides(name: str) -> dict:
-    """Config overrides of the sizes of a ``lerobot_mate.benchmark`` profile ("paper": none, ATM's defaults),
+    """Config overrides of the sizes of a ``bench.grid`` profile ("paper": none, ATM's defaults),
     the trajectory model's under ``track_transformer``, e.g. ``{"image_size": 64, "track_transformer": {...}}``."""
     from bench.grid import PROFILES
 

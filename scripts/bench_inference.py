@@ -1,7 +1,7 @@
 """``select_action`` latency of the ``mate`` policy on CPU, for the project's env shapes and trajectory models.
 
 Every (env, size, preset) is one randomly initialised policy: size "paper" is ATM's (the config defaults),
-"cpu" the ``lerobot_mate.benchmark`` cpu profile. The variants run interleaved, one control step each in
+"cpu" the ``bench.grid`` cpu profile. The variants run interleaved, one control step each in
 turn, through LeRobot's pipelines as lerobot-eval calls them (pre-processor -> select_action ->
 post-processor). Prints a Markdown table and writes the JSON.
 

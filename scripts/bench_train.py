@@ -1,7 +1,7 @@
 """Training throughput of ``mate_track`` and ``mate`` on CPU: dense vs MoE trajectory model, cpu vs paper sizes.
 
 Each variant runs in its own process (so its peak memory is its own) on a synthetic two-camera dataset
-(``lerobot_mate.synthetic``) through LeRobot's dataset, DataLoader and pre-processor, and reports frames/s
+(``bench/synthetic.py``) through LeRobot's dataset, DataLoader and pre-processor, and reports frames/s
 of whole steps and of compute alone, the time waiting for the loader (video decoding; ``--num-workers 0``
 keeps it apart from compute), the trajectory model's share and the peak resident memory. With ``--rounds``
 > 1 the variants take turns and the medians of the step times over rounds are reported (each round's frames/s

@@ -12,7 +12,7 @@ import numpy as np
 
 class GantryDriver(abc.ABC):
     """Position-controlled 2-axis gantry. Positions are ``(gantry_x, gantry_y)`` in metres in the robot's
-    frame (see ``lerobot_mate/robots/assets/z1_gantry.xml``)."""
+    frame (see ``lerobot_mate/sim/assets/z1_gantry.xml``)."""
 
     @abc.abstractmethod
     def connect(self) -> None:
