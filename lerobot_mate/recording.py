@@ -40,8 +40,9 @@ import contextlib
 import functools
 import os
 import shutil
+import uuid
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -155,8 +156,8 @@ def dataset_features(env: gym.Env, with_actions: bool) -> dict[str, dict]:
     return features
 
 
-def prepare_output_dir(path: Path, overwrite: bool) -> None:
-    """Refuse to touch an existing folder unless told to, and then only if it is a dataset or empty."""
+def check_output_dir(path: Path, overwrite: bool) -> None:
+    """Refuse an existing folder unless told to replace it, and then only if it is a dataset or empty."""
     if not path.exists():
         return
     if not overwrite:
@@ -165,7 +166,46 @@ def prepare_output_dir(path: Path, overwrite: bool) -> None:
         raise FileExistsError(
             f"{path} exists and is not a LeRobotDataset; refusing to delete it even with overwrite."
         )
-    shutil.rmtree(path)
+
+
+@contextlib.contextmanager
+def atomic_output_dir(path: str | Path, overwrite: bool = False, check: bool = True) -> Iterator[Path]:
+    """Build a folder in a temporary sibling and move it to ``path`` only when the block succeeds.
+
+    Yields the sibling's path, not yet created (``LeRobotDataset.create`` insists on making it). On an
+    exception the sibling is removed and ``path`` is untouched; on success an existing ``path`` (allowed by
+    ``check_output_dir``, or by the caller when ``check=False``) is replaced, so ``overwrite`` never costs
+    the previous output before the new one is complete.
+    """
+    path = Path(path).absolute()
+    if check:
+        check_output_dir(path, overwrite)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # A dot-name on the same file system: the final rename is atomic and LeRobot's loaders skip it.
+    staging = path.with_name(f".{path.name}.partial-{uuid.uuid4().hex[:8]}")
+    try:
+        yield staging
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    if not staging.is_dir():
+        raise RuntimeError(f"Nothing was written to {staging}, so {path} was left as it was.")
+    replace_dir(staging, path)
+
+
+def replace_dir(source: Path, target: Path) -> None:
+    """Rename ``source`` to ``target``, first moving an existing ``target`` aside and deleting it afterwards."""
+    if not target.exists():
+        source.rename(target)
+        return
+    previous = target.with_name(f".{target.name}.previous-{uuid.uuid4().hex[:8]}")
+    target.rename(previous)
+    try:
+        source.rename(target)
+    except BaseException:
+        previous.rename(target)
+        raise
+    shutil.rmtree(previous)
 
 
 def save_episode(dataset: LeRobotDataset, episode: Episode) -> None:
@@ -186,16 +226,21 @@ def save_episode(dataset: LeRobotDataset, episode: Episode) -> None:
 
 @contextlib.contextmanager
 def _quiet_video_encoding():
-    """Keep the console to the recording's own progress bar: SVT-AV1 and HF datasets otherwise print about
-    40 lines per saved episode (the encoder's banner twice, a progress bar per parquet write)."""
+    """Keep the console to the recording's own progress bar: SVT-AV1, FFmpeg and HF datasets otherwise print
+    about 40 lines per saved episode (the encoder's banner twice, the mp4 muxer's "moving the moov atom"
+    notice, a progress bar per parquet write)."""
+    import av
     from datasets.utils import logging as datasets_logging
 
     os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 reads it when each encoder starts: errors only
+    # LeRobot hands FFmpeg's log back to FFmpeg's own printer after each encode; that printer obeys this level.
+    av.logging.set_libav_level(av.logging.WARNING)
     bars = datasets_logging.is_progress_bar_enabled()
     datasets_logging.disable_progress_bar()
     try:
         yield
     finally:
+        av.logging.set_libav_level(av.logging.INFO)  # FFmpeg's default
         if bars:
             datasets_logging.enable_progress_bar()
 
@@ -245,57 +290,59 @@ def record_expert_datasets(
     root = Path(root)
     wanted = {split: n for split, n in zip(SPLITS, (n_demos, n_videos), strict=True) if n > 0}
     paths = {split: root / f"{name}_{split}" for split in wanted}
-    for path in paths.values():
-        prepare_output_dir(path, overwrite)
 
     datasets: dict[str, LeRobotDataset] = {}
-    progress = tqdm(total=len(tasks) * (n_demos + n_videos), desc="recording episodes", unit="ep")
-    try:
-        for task in tasks:
-            env = make_env(task)
-            try:
-                policy = make_expert(env)
-                task_string = getattr(env.unwrapped, "task_description", task)
-                for split in wanted:
-                    with_actions = split == "demos"
-                    if split not in datasets:
-                        datasets[split] = LeRobotDataset.create(
-                            repo_id=f"local/{name}_{split}",
-                            fps=fps or env.unwrapped.metadata["render_fps"],
-                            features=dataset_features(env, with_actions),
-                            root=paths[split],
-                            robot_type=robot_type,
-                            use_videos=True,
-                            vcodec=vcodec,
-                        )
-                    kept = attempt = 0
-                    while kept < wanted[split]:
-                        if attempt >= max_attempts_per_episode * wanted[split]:
-                            raise RuntimeError(
-                                f"The expert of task {task!r} succeeded in only {kept} of {attempt} {split} "
-                                f"rollouts (action_noise={action_noise}); lower the noise or drop the task."
+    with contextlib.ExitStack() as outputs:
+        # Both paths are checked before any rollout; both datasets move into place only once both are complete.
+        staging = {split: outputs.enter_context(atomic_output_dir(path, overwrite)) for split, path in paths.items()}
+        progress = tqdm(total=len(tasks) * (n_demos + n_videos), desc="recording episodes", unit="ep")
+        try:
+            for task in tasks:
+                env = make_env(task)
+                try:
+                    policy = make_expert(env)
+                    task_string = getattr(env.unwrapped, "task_description", task)
+                    for split in wanted:
+                        with_actions = split == "demos"
+                        if split not in datasets:
+                            datasets[split] = LeRobotDataset.create(
+                                repo_id=f"local/{name}_{split}",
+                                fps=fps or env.unwrapped.metadata["render_fps"],
+                                features=dataset_features(env, with_actions),
+                                root=staging[split],
+                                robot_type=robot_type,
+                                use_videos=True,
+                                vcodec=vcodec,
                             )
-                        episode = rollout(
-                            env,
-                            policy,
-                            episode_seed(seed, task, split, attempt),
-                            action_noise,
-                            task_string,
-                            with_actions,
-                        )
-                        attempt += 1
-                        if episode.success:
-                            save_episode(datasets[split], episode)
-                            kept += 1
-                            progress.update()
-                        progress.set_postfix(task=task, split=split, failed=attempt - kept)
-            finally:
-                env.close()
-    finally:
-        progress.close()
-        for dataset in datasets.values():
-            dataset.finalize()
-    return datasets
+                        kept = attempt = 0
+                        while kept < wanted[split]:
+                            if attempt >= max_attempts_per_episode * wanted[split]:
+                                raise RuntimeError(
+                                    f"The expert of task {task!r} succeeded in only {kept} of {attempt} {split} "
+                                    f"rollouts (action_noise={action_noise}); lower the noise or drop the task."
+                                )
+                            episode = rollout(
+                                env,
+                                policy,
+                                episode_seed(seed, task, split, attempt),
+                                action_noise,
+                                task_string,
+                                with_actions,
+                            )
+                            attempt += 1
+                            if episode.success:
+                                save_episode(datasets[split], episode)
+                                kept += 1
+                                progress.update()
+                            progress.set_postfix(task=task, split=split, failed=attempt - kept)
+                finally:
+                    env.close()
+        finally:
+            progress.close()
+            for dataset in datasets.values():
+                dataset.finalize()
+    # Reopened where they now live (the objects above still point at the staging folders).
+    return {split: LeRobotDataset(dataset.repo_id, root=paths[split]) for split, dataset in datasets.items()}
 
 
 def describe_datasets(datasets: dict[str, LeRobotDataset]) -> str:

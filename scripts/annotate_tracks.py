@@ -6,11 +6,13 @@
     python scripts/annotate_tracks.py ... --backend=sim
 
 Adds ``observation.tracks.<camera>`` (T, P, 2) and ``observation.track_vis.<camera>`` (T, P) for every
-video key; see ``lerobot_mate.tracks.annotate``. The input dataset is never modified.
+video key; see ``lerobot_mate.tracks.annotate``. The input dataset is never modified, and the copy appears
+at --output_root only once complete (with --overwrite, the previous copy is replaced only then).
 """
 
 import argparse
 
+from lerobot_mate.dataset_check import exit_on_bad_input
 from lerobot_mate.tracks import LKConfig, TrackLabelConfig, annotate_dataset
 from lerobot_mate.tracks.backends import BACKENDS
 
@@ -26,7 +28,7 @@ def main() -> None:
         "--output_repo_id", default=None, help="repo id of the copy; default <repo_id>_tracks"
     )
     parser.add_argument(
-        "--overwrite", action="store_true", help="replace an existing dataset at --output_root"
+        "--overwrite", action="store_true", help="replace an existing dataset at --output_root once the new one is complete"
     )
     labels = parser.add_argument_group("labels (lerobot_mate.tracks.TrackLabelConfig)")
     labels.add_argument("--backend", choices=BACKENDS, default=TrackLabelConfig.backend, help="tracker")
@@ -74,14 +76,15 @@ def main() -> None:
         cotracker_device=args.cotracker_device,
         video_backend=args.video_backend,
     )
-    dataset = annotate_dataset(
-        args.repo_id,
-        args.root,
-        args.output_root,
-        args.output_repo_id,
-        config=config,
-        overwrite=args.overwrite,
-    )
+    with exit_on_bad_input():
+        dataset = annotate_dataset(
+            args.repo_id,
+            args.root,
+            args.output_root,
+            args.output_repo_id,
+            config=config,
+            overwrite=args.overwrite,
+        )
     print(
         f"wrote {dataset.root} ({dataset.meta.total_episodes} episodes, {dataset.meta.total_frames} frames)"
     )

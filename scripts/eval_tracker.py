@@ -13,6 +13,7 @@ import json
 import os
 from pathlib import Path
 
+from lerobot_mate.dataset_check import check_dataset, exit_on_bad_input
 from lerobot_mate.tracks import LKConfig, TrackLabelConfig
 from lerobot_mate.tracks.evaluate import evaluate_lk, measure_annotation_throughput
 
@@ -37,6 +38,8 @@ def main() -> None:
     parser.add_argument("--skip_throughput", action="store_true", help="do not time a full annotation run")
     args = parser.parse_args()
 
+    with exit_on_bad_input():
+        check_dataset(args.root)
     lk = LKConfig(win_size=args.win_size, max_level=args.max_level, fb_threshold=args.fb_threshold)
     accuracy = evaluate_lk(
         args.repo_id,

@@ -11,6 +11,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
 
+from lerobot_mate.dataset_check import exit_on_bad_input  # noqa: E402
 from lerobot_mate.envs.mw_suite import FEW_DEMO_TASKS  # noqa: E402
 from lerobot_mate.recording import describe_datasets, record_metaworld_suite  # noqa: E402
 
@@ -36,10 +37,11 @@ def main() -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     args = parser.parse_args()
 
-    datasets = record_metaworld_suite(
-        args.root, args.name, args.tasks, args.n_demos, args.n_videos, image_size=args.image_size, seed=args.seed,
-        action_noise=args.action_noise, n_ground_truth_points=args.n_ground_truth_points, overwrite=args.overwrite,
-    )  # fmt: skip
+    with exit_on_bad_input():  # an existing output folder without --overwrite
+        datasets = record_metaworld_suite(
+            args.root, args.name, args.tasks, args.n_demos, args.n_videos, image_size=args.image_size, seed=args.seed,
+            action_noise=args.action_noise, n_ground_truth_points=args.n_ground_truth_points, overwrite=args.overwrite,
+        )  # fmt: skip
     print(describe_datasets(datasets))
 
 

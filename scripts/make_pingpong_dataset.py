@@ -14,6 +14,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
 
+from lerobot_mate.dataset_check import exit_on_bad_input  # noqa: E402
 from lerobot_mate.recording import PINGPONG_ACTION_NOISE, describe_datasets, record_pingpong  # noqa: E402
 
 
@@ -38,10 +39,11 @@ def main() -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     args = parser.parse_args()
 
-    datasets = record_pingpong(
-        args.root, args.name, args.n_demos, args.n_videos, cameras=args.cameras, image_size=args.image_size,
-        fps=args.fps, seed=args.seed, action_noise=args.action_noise, overwrite=args.overwrite,
-    )  # fmt: skip
+    with exit_on_bad_input():  # an existing output folder without --overwrite
+        datasets = record_pingpong(
+            args.root, args.name, args.n_demos, args.n_videos, cameras=args.cameras, image_size=args.image_size,
+            fps=args.fps, seed=args.seed, action_noise=args.action_noise, overwrite=args.overwrite,
+        )  # fmt: skip
     print(describe_datasets(datasets))
 
 

@@ -12,6 +12,7 @@ import argparse
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_mate.dataset_check import check_dataset, exit_on_bad_input
 from lerobot_mate.tracks import (
     decode_episode,
     draw_tracks,
@@ -40,6 +41,8 @@ def main() -> None:
     parser.add_argument("--video_backend", default=None, help="LeRobot video decoder; default LeRobot's")
     args = parser.parse_args()
 
+    with exit_on_bad_input():
+        check_dataset(args.root)
     dataset = LeRobotDataset(args.repo_id, root=args.root, video_backend=args.video_backend)
     cameras = video_cameras(dataset.meta)
     camera = args.camera or next(iter(cameras))

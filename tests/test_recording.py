@@ -15,7 +15,7 @@ from lerobot_mate.envs.mw_suite import MWSuiteEnv, make_mw_expert
 from lerobot_mate.recording import (
     episode_seed,
     load_ground_truth,
-    prepare_output_dir,
+    check_output_dir,
     record_expert_datasets,
     rollout,
 )
@@ -64,7 +64,7 @@ def test_existing_datasets_are_not_overwritten(tiny_suite):
 def test_overwrite_refuses_folders_that_are_not_datasets(tmp_path):
     (tmp_path / "notes.txt").write_text("keep me")
     with pytest.raises(FileExistsError, match="not a LeRobotDataset"):
-        prepare_output_dir(tmp_path, overwrite=True)
+        check_output_dir(tmp_path, overwrite=True)
     assert (tmp_path / "notes.txt").exists()
 
 

@@ -9,8 +9,11 @@ tracks for measuring trackers. The type name ``mwsuite`` avoids the substrings "
 
 from __future__ import annotations
 
+import atexit
 import importlib.resources
 import json
+import warnings
+import weakref
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
@@ -52,6 +55,21 @@ def _check_task(task: str) -> None:
         raise ValueError(
             f"Unknown MetaWorld task {task!r}: expected one of the MT50 '*-v3' names {mt50_tasks()}"
         )
+
+
+def close_before_gl_teardown(resource: Any) -> None:
+    """Call ``resource.close()`` at interpreter exit (if it still exists) while the GL library still works.
+
+    An env that is never closed (an evaluation that failed mid-rollout) otherwise leaves its renderers to
+    mujoco's ``__del__``, which runs after mujoco's own atexit ``eglTerminate`` and prints EGL tracebacks
+    after the real error. Atexit handlers run last-in first-out, so call this once a GL context exists.
+    """
+    atexit.register(_close_if_alive, weakref.ref(resource))
+
+
+def _close_if_alive(resource: weakref.ref) -> None:
+    if (alive := resource()) is not None:
+        alive.close()
 
 
 class MWSuiteEnv(gym.Env):
@@ -160,6 +178,7 @@ class MWSuiteEnv(gym.Env):
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, image_size)
         model.vis.global_.offheight = max(model.vis.global_.offheight, image_size)
         self._renderer = mujoco.Renderer(model, height=image_size, width=image_size)
+        close_before_gl_teardown(self._renderer)
         self._camera_ids = {cam: model.camera(CAMERAS[cam][0]).id for cam in self.camera_names}
         self._is_moving_geom = model.body_weldid[model.geom_bodyid] != 0
 
@@ -337,6 +356,9 @@ def make_mw_expert(env: gym.Env):
     """
     from metaworld import policies
 
+    # The experts' proportional gains overshoot [-1, 1] routinely and MetaWorld warns each time; the env clips
+    # every action to the action space anyway, so the warning only buries the recording's progress bar.
+    warnings.filterwarnings("ignore", message=r"Constant\(s\) may be too high", module=r"metaworld\.policies")
     unwrapped = env.unwrapped
     expert = getattr(policies, _lerobot_metaworld_tables()["TASK_POLICY_MAPPING"][unwrapped.task])()
 

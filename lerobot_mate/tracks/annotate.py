@@ -27,7 +27,8 @@ from lerobot.datasets.video_utils import decode_video_frames
 from tqdm.auto import tqdm
 
 from lerobot_mate.feature_keys import camera_name, track_vis_key, tracks_key
-from lerobot_mate.recording import prepare_output_dir
+from lerobot_mate.dataset_check import check_dataset
+from lerobot_mate.recording import atomic_output_dir
 from lerobot_mate.tracks.backends import TrackerBackend, make_backend
 from lerobot_mate.tracks.config import TrackLabelConfig
 from lerobot_mate.tracks.queries import double_grid, select_tracks
@@ -58,12 +59,18 @@ def decode_episode(dataset: LeRobotDataset, episode_index: int, video_key: str) 
     path = meta.root / meta.get_video_file_path(episode_index, video_key)
     chunks = []
     for first in range(0, len(timestamps), DECODE_CHUNK):
-        frames = decode_video_frames(
-            path,
-            timestamps[first : first + DECODE_CHUNK].tolist(),
-            dataset.tolerance_s,
-            dataset.video_backend,
-        )  # (n, 3, H, W) float32 in [0, 1]
+        try:
+            frames = decode_video_frames(
+                path,
+                timestamps[first : first + DECODE_CHUNK].tolist(),
+                dataset.tolerance_s,
+                dataset.video_backend,
+            )  # (n, 3, H, W) float32 in [0, 1]
+        except Exception as error:  # the decoders' own messages ("Failed to open input buffer") name no file
+            raise RuntimeError(
+                f"Could not decode episode {episode_index} of {video_key} from {path} ({error}); run "
+                f"scripts/check_dataset.py {meta.root} to find damaged files."
+            ) from error
         chunks.append((frames * 255).round().to(torch.uint8).permute(0, 2, 3, 1).numpy())
     return np.concatenate(chunks)
 
@@ -125,27 +132,41 @@ def annotate_dataset(
     Args:
         repo_id: the input's repo id (a label for local datasets).
         root: the input dataset's folder; only read.
-        output_root: folder of the new dataset; must not exist unless ``overwrite``.
+        output_root: folder of the new dataset; must not exist unless ``overwrite``. The copy is built in
+            a temporary sibling and moved here only when complete, so a failure leaves any previous
+            dataset at ``output_root`` as it was.
         output_repo_id: the new dataset's repo id; default ``<repo_id>_tracks``.
         config: labelling settings.
-        overwrite: replace an existing dataset at ``output_root``.
+        overwrite: replace an existing dataset at ``output_root`` (once the new one is complete).
 
     Returns:
         The new dataset.
     """
     config = config or TrackLabelConfig()
     root, output_root = Path(root).resolve(), Path(output_root).resolve()
-    if not (root / "meta" / "info.json").is_file():
-        raise FileNotFoundError(f"No LeRobotDataset at {root}: {root / 'meta' / 'info.json'} is missing.")
     if output_root == root or root in output_root.parents or output_root in root.parents:
         raise ValueError(
             f"output_root {output_root} must lie outside the input dataset {root} (never modified)."
         )
+    check_dataset(root)  # names a missing or damaged file before LeRobot would fall through to the hub
     dataset = LeRobotDataset(repo_id, root=root, video_backend=config.video_backend)
     cameras = video_cameras(dataset.meta)
     backend = make_backend(config, root)
-    prepare_output_dir(output_root, overwrite)
+    output_repo_id = output_repo_id or f"{repo_id}_tracks"
+    with atomic_output_dir(output_root, overwrite) as staging:
+        _write_labelled_copy(dataset, cameras, backend, config, staging, output_repo_id)
+    return LeRobotDataset(output_repo_id, root=output_root, video_backend=config.video_backend)
 
+
+def _write_labelled_copy(
+    dataset: LeRobotDataset,
+    cameras: dict[str, str],
+    backend: TrackerBackend,
+    config: TrackLabelConfig,
+    output_root: Path,
+    output_repo_id: str,
+) -> None:
+    """Label every episode and camera, then write the input plus the labels and their stats at ``output_root``."""
     rng = np.random.default_rng(config.seed)
     labels: dict[str, dict[int, np.ndarray]] = {}
     running = {}
@@ -183,11 +204,10 @@ def annotate_dataset(
         dataset,
         {key: (lookup(key), info) for key, info in new_features.items()},
         output_dir=output_root,
-        repo_id=output_repo_id or f"{repo_id}_tracks",
+        repo_id=output_repo_id,
     )
     # add_features copies the input's stats only; the normaliser needs the new features' too.
     stats = dict(labelled.meta.stats or {})
     for key in new_features:
         stats[key] = _feature_stats(running[key], dataset.meta.total_frames)
     write_stats(stats, output_root)
-    return LeRobotDataset(labelled.repo_id, root=output_root, video_backend=config.video_backend)

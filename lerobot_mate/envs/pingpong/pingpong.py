@@ -7,6 +7,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import RecordConstructorArgs
 
+from lerobot_mate.envs.mw_suite import close_before_gl_teardown
 from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
 from lerobot_mate.envs.pingpong.config import (
     GYM_ID,
@@ -170,6 +171,7 @@ class PingPongEnv(gym.Env):
         self.task_description = TASK_DESCRIPTION
 
         self.scene = PingPongScene(physics_timestep=physics_timestep, magnus=magnus)
+        self._scene_closes_at_exit = False
         self.flight_model = BallFlightModel.identify(self.scene)
         self.limits = self.scene.limits
         self.serve_count = 0
@@ -247,7 +249,7 @@ class PingPongEnv(gym.Env):
         observation: dict = {}
         if "pixels" in self.obs_type:
             observation["pixels"] = {
-                name: self.scene.render(name, self.observation_width, self.observation_height)
+                name: self._render(name, self.observation_width, self.observation_height)
                 for name in self.camera_names
             }
         observation["agent_pos"] = self.scene.robot_positions()
@@ -258,7 +260,14 @@ class PingPongEnv(gym.Env):
         return observation
 
     def render(self) -> np.ndarray:
-        return self.scene.render(self.render_camera, self.visualization_width, self.visualization_height)
+        return self._render(self.render_camera, self.visualization_width, self.visualization_height)
+
+    def _render(self, camera: str, width: int, height: int) -> np.ndarray:
+        image = self.scene.render(camera, width, height)
+        if not self._scene_closes_at_exit:  # only now does a GL context exist (see close_before_gl_teardown)
+            close_before_gl_teardown(self.scene)
+            self._scene_closes_at_exit = True
+        return image
 
     def close(self) -> None:
         self.scene.close()
