@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_mate.presets import preset_path
+from lerobot_mate.training_runs import finished_run_message
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -267,6 +268,8 @@ class Grid:
         timing = output_dir.parent / f"{output_dir.name}_seconds.json"
         if checkpoint.is_dir() and timing.is_file():
             return checkpoint, json.loads(timing.read_text())["seconds"]
+        if output_dir.exists() and (finished := finished_run_message(output_dir, steps)):  # resuming would train nothing
+            raise FileExistsError(f"{finished} Its wall time was not recorded: remove {output_dir} to retrain.")
         if output_dir.exists():  # an interrupted run: LeRobot refuses an existing output_dir
             resume = checkpoint / "train_config.json"
             cmd = [str(BIN / "lerobot-train"), f"--config_path={resume}", "--resume=true"] if resume.is_file() else None
