@@ -1,4 +1,5 @@
-"""Recording expert rollouts as LeRobotDatasets: the tiny MetaWorld suite, determinism, overwrite safety."""
+"""Recording expert rollouts as LeRobotDatasets: the tiny MetaWorld suite, determinism, overwrite safety,
+atomic outputs."""
 
 import functools
 import os
@@ -102,3 +103,22 @@ def test_recording_scripts_write_and_summarise_the_datasets(tmp_path, script, fl
     assert done.returncode == 0, done.stderr[-2000:]
     assert f"demos: {tmp_path / 'cli_demos'} (1 episodes," in done.stdout
     assert (tmp_path / "cli_demos" / "meta" / "info.json").is_file()
+    # Known-harmless third-party lines stay out of the progress bar; no staging folder is left behind.
+    for noise in ("moov atom", "Constant(s) may be too high", "EGL"):
+        assert noise not in done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cli_demos"]
+
+
+def test_a_failed_recording_keeps_the_previous_datasets(tiny_suite):
+    root, record, _ = tiny_suite
+    def contents():
+        return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+    before = contents()
+
+    def broken_expert(env):
+        raise RuntimeError("expert crashed")
+
+    with pytest.raises(RuntimeError, match="expert crashed"):
+        record_expert_datasets(make_env, broken_expert, [TASK], root, "tiny", n_demos=2, n_videos=2, overwrite=True)
+    assert contents() == before and sorted(p.name for p in root.iterdir()) == ["tiny_demos", "tiny_videos"]
