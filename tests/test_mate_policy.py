@@ -13,7 +13,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 import lerobot_mate  # noqa: F401
 from bench.synthetic import make_synthetic_track_dataset
 from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING, image_key
-from lerobot_mate.hub import publish_checkpoint
+from lerobot_mate.publish import publish_checkpoint
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig
 from lerobot_mate.policies.mate.modeling_mate import MATEPolicy, window_frame_indices
 from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors
