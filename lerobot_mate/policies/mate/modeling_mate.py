@@ -78,12 +78,6 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
             config.pretrained_path = Path(pretrained_name_or_path)
         return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
 
-    def train(self, mode: bool = True):
-        super().train(mode)
-        if self.track_model is not None:
-            self.track_model.eval()  # frozen: dropout and patch masking stay off
-        return self
-
     def get_optim_params(self):
         return [p for p in self.parameters() if p.requires_grad]
 
