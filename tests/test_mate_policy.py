@@ -145,6 +145,15 @@ def test_bc_baseline_has_no_track_model():
     assert torch.isfinite(loss)
 
 
+def test_one_step_window_trains_on_lerobots_squeezed_video_frames():
+    """With n_obs_steps=1 LeRobot returns video frames without the window axis (state keeps it)."""
+    policy = make_policy(None, n_obs_steps=1)
+    batch = training_batch(policy)
+    batch.update({key: batch[key][:, 0] for key in policy.config.image_features})
+    loss, _ = policy.train()(batch)
+    assert torch.isfinite(loss)
+
+
 def test_default_config_builds_but_training_without_track_model_is_a_clear_error():
     inputs, outputs = policy_features()
     policy = MATEPolicy(MATEConfig(device="cpu", input_features=inputs, output_features=outputs))

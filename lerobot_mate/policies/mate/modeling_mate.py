@@ -147,7 +147,9 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
                 "run>/checkpoints/last/pretrained_model, or --policy.use_tracks=false for the BC baseline."
             )
         self._check_inputs(batch)
-        images = torch.stack([batch[key] for key in cfg.image_features], dim=2)  # (B, H, V, 3, S, S)
+        # LeRobot's video query squeezes the time axis of a one-frame window (n_obs_steps=1): put it back.
+        windows = [batch[key] if batch[key].dim() == 5 else batch[key].unsqueeze(1) for key in cfg.image_features]
+        images = torch.stack(windows, dim=2)  # (B, H, V, 3, S, S)
         b, h, v = images.shape[:3]
         text = batch.get(OBS_LANGUAGE_EMBEDDING)
         tracks = None
