@@ -4,6 +4,12 @@ A cell makes (or reuses) the suite's datasets and track labels, trains the varia
 (shared by the seeds of a variant, as ATM shares one track transformer across policy seeds), trains
 the policy with ``lerobot-train`` and evaluates every task with ``lerobot-eval``. Everything goes
 through LeRobot's CLIs in subprocesses; finished stages are reused, finished cells are skipped.
+
+Evaluation protocol (paired): every variant and training seed meets the same initial states. Episode i
+of a task's final evaluation uses the env seed ``EVAL_SEED_START + i`` (``lerobot-eval --seed`` seeds the
+episodes ``seed, seed + 1, ...``); budgets, checkpoints and settings are chosen on the separate
+validation seeds ``VALIDATION_SEED_START + i`` (:meth:`Grid.run_curve`), so the evaluation seeds are used
+once. A cell records every episode's success and steps to success (``per_episode``).
 """
 
 import fcntl
@@ -20,17 +26,27 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.eval_episodes import STEPS_FILE
+from bench.moe_cost import NO_AUX_PRESETS, TABLE2_PRESETS
 from lerobot_mate.presets import preset_path
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
+EVAL_SEED_START = 1_000  # final evaluation: env seeds 1000, 1001, ... (the recordings draw theirs by hash)
+VALIDATION_SEED_START = 5_000  # choosing budgets and settings: env seeds 5000, 5001, ...
+EVAL_BATCH_SIZE = 10  # episodes per vector env in the cpu profiles (speed: benchmarks/RESULTS.md)
 
 
 @dataclass(frozen=True)
 class Profile:
-    """Sizes of one benchmark scale: ``toy`` (tests), ``demo`` (``make demo``: 23 minutes for two variants
-    on 2 cores), ``cpu`` (a cell in 10-20 minutes on one core), ``cpu_long`` (``cpu`` with 4x the policy
-    steps), ``paper`` (ATM's sizes)."""
+    """Sizes of one benchmark scale: ``toy`` (tests), ``demo`` (``make demo``), ``cpu_paired`` (the CPU
+    benchmark: 50 paired evaluation episodes per task), ``cpu_paired_long`` (4x the policy steps),
+    ``cpu_curves`` (learning curves on the validation seeds), ``paper`` (ATM's sizes and protocol: 20
+    episodes per task). Timings of each: ``benchmarks/RESULTS.md``.
+
+    ``eval_batch_size`` episodes run side by side in one vector env (LeRobot's batched evaluation);
+    ``curve_every`` > 0 saves a checkpoint every that many policy steps and :meth:`Grid.run_curve`
+    evaluates each on ``validation_episodes`` episodes per task."""
 
     name: str
     n_demos: int
@@ -46,6 +62,9 @@ class Profile:
     act_flags: tuple[str, ...] = ()
     diffusion_flags: tuple[str, ...] = ()
     tasks: dict[str, tuple[str, ...]] = field(default_factory=dict)  # suite -> tasks; default: the suite's
+    eval_batch_size: int = 1
+    validation_episodes: int = 20
+    curve_every: int = 0
     stage1_from: str | None = None  # a profile whose datasets and trajectory models this one reuses
 
     @property
@@ -63,8 +82,8 @@ def _flags(prefix: str, **values) -> tuple[str, ...]:
 
 
 CPU = Profile(
-    name="cpu", n_demos=10, n_videos=20, image_size=64, episode_length=150, eval_episodes=5,
-    track_steps=400, policy_steps=400, batch_size=16,
+    name="cpu_paired", n_demos=10, n_videos=20, image_size=64, episode_length=150, eval_episodes=50,
+    eval_batch_size=EVAL_BATCH_SIZE, track_steps=400, policy_steps=400, batch_size=16,
     track_flags=_flags("track_transformer.", dim=128, depth=4, heads=4, dim_head=32, ffn_hidden_dim=512,
                        image_size=64, patch_size=8),
     policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=2, spatial_depth=2, temporal_depth=2,
@@ -90,8 +109,7 @@ PROFILES = {
         diffusion_flags=_flags("", down_dims="[16,32]", diffusion_step_embed_dim=16, num_inference_steps=2,
                                horizon=8, n_action_steps=4, spatial_softmax_num_keypoints=8),
     ),
-    # demo and cpu: the models of the cpu size; a stage-1 step (batch 16) takes ~0.8 s on 2 cores, a stage-2
-    # step ~0.7 s (n_obs_steps 2; 4 doubles it), an eval episode ~7 s.
+    # demo: the models of the cpu size on two tasks, 5 episodes each (a quick look, not a benchmark)
     "demo": Profile(
         name="demo", n_demos=5, n_videos=10, image_size=64, episode_length=150, eval_episodes=5,
         track_steps=500, policy_steps=600, batch_size=16, tasks={"metaworld": ("button-press-v3", "drawer-open-v3")},
@@ -100,10 +118,13 @@ PROFILES = {
         policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=2, spatial_depth=2, temporal_depth=2,
                             head_hidden_dim=256),
     ),
-    "cpu": CPU,
-    # Same data and trajectory models as cpu, 4x the policy steps: does guidance pay off once stage 2 has
-    # trained longer?
-    "cpu_long": replace(CPU, name="cpu_long", policy_steps=1600, stage1_from="cpu"),
+    "cpu_paired": CPU,
+    # Same data and trajectory models as cpu_paired, 4x the policy steps: does guidance pay off once stage 2
+    # has trained longer?
+    "cpu_paired_long": replace(CPU, name="cpu_paired_long", policy_steps=1600, stage1_from="cpu_paired"),
+    # Learning curves: one long stage-2 run per variant, a checkpoint every 400 steps (8 budgets), each
+    # evaluated on 20 validation episodes per task; the cpu profiles' budgets are read off these curves.
+    "cpu_curves": replace(CPU, name="cpu_curves", policy_steps=3200, curve_every=400, stage1_from="cpu_paired"),
     "paper": Profile(
         name="paper", n_demos=10, n_videos=50, image_size=128, episode_length=500, eval_episodes=20,
         track_steps=100_000, policy_steps=50_000, batch_size=128,
@@ -174,7 +195,8 @@ class Variant:
 
 VARIANTS = {
     "bc": Variant("bc", "mate", None),
-    **{name: Variant(name, "mate", name) for name in ("baseline", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate")},
+    # the Table 2 rows, and the aux_loss_coef=0 trajectory models of the Fig. 4 comparison (with vs without T/N)
+    **{name: Variant(name, "mate", name) for name in TABLE2_PRESETS + NO_AUX_PRESETS},
     "act": Variant("act", "act", None),
     "diffusion": Variant("diffusion", "diffusion", None),
 }
@@ -193,6 +215,9 @@ class Grid:
     def cell_path(self, suite: str, profile: str, variant: str, seed: int) -> Path:
         return self.cells / f"{suite}__{profile}__{variant}__seed{seed}.json"
 
+    def curve_point_path(self, suite: str, profile: str, variant: str, seed: int, step: int) -> Path:
+        return self.cells / "curves" / f"{suite}__{profile}__{variant}__seed{seed}__step{step:06d}.json"
+
     def run_cell(self, suite_name: str, profile: Profile, variant_name: str, seed: int) -> dict:
         path = self.cell_path(suite_name, profile.name, variant_name, seed)
         if path.is_file():
@@ -201,22 +226,21 @@ class Grid:
         suite, variant = _suites()[suite_name], VARIANTS[variant_name]
         tasks = profile.tasks_of(suite)
         started = time.perf_counter()
-        demos, _ = self.datasets(suite, profile)
-        track_dir, track_seconds, routing = self.track_model(suite_name, profile, variant_name)
-        cell_dir = self.work / f"{suite.name}_{profile.name}" / "cells" / f"{variant.name}_seed{seed}"
-        flags = variant.policy_flags(profile)
-        if track_dir is not None:
-            flags.append(f"--policy.track_model_path={track_dir}")
-        policy_dir, policy_seconds = self.train(variant.policy_type, demos, cell_dir / "train", profile.policy_steps, profile, seed, flags)
+        policy_dir, track_dir, seconds, routing = self.train_policy(suite, profile, variant, seed)
+        cell_dir = self.cell_dir(suite, profile, variant, seed)
         episodes = profile.eval_episodes if profile.name == "toy" else max(profile.eval_episodes, suite.min_eval_episodes)
-        per_task = {t: self.evaluate(policy_dir, suite, t, profile, seed, episodes, cell_dir / "eval" / t) for t in tasks}
+        per_episode = {t: self.evaluate(policy_dir, suite, t, profile, EVAL_SEED_START, episodes, cell_dir / "eval" / t)
+                       for t in tasks}  # fmt: skip
+        per_task = {t: 100 * float(np.mean(result["success"])) for t, result in per_episode.items()}
         cell = {
             "suite": suite.name, "profile": asdict(profile), "variant": variant.name, "seed": seed,
             "policy_type": variant.policy_type, "track_preset": variant.track_preset,
+            "track_moe": _preset_moe(variant.track_preset),
             "track_steps": profile.track_steps if track_dir else 0, "policy_steps": profile.policy_steps,
-            "eval_episodes_per_task": episodes, "per_task_success": per_task,
-            "success": float(np.mean(list(per_task.values()))),
-            "train_seconds": {"track_model": track_seconds, "policy": policy_seconds},
+            "eval_episodes_per_task": episodes, "eval_seeds": {"start": EVAL_SEED_START, "count": episodes},
+            "per_task_success": per_task, "success": float(np.mean(list(per_task.values()))),
+            "per_episode": per_episode,
+            "train_seconds": seconds,
             "cell_seconds": time.perf_counter() - started, "routing": routing,
             "machine": machine(), "command": " ".join(sys.argv),
         }  # fmt: skip
@@ -224,6 +248,55 @@ class Grid:
         path.write_text(json.dumps(cell, indent=2) + "\n")
         self.log(f"[grid] {path.name}: success {cell['success']:.1f}%")
         return json.loads(path.read_text())
+
+    def cell_dir(self, suite: Suite, profile: Profile, variant: Variant, seed: int) -> Path:
+        return self.work / f"{suite.name}_{profile.name}" / "cells" / f"{variant.name}_seed{seed}"
+
+    def train_policy(self, suite: Suite, profile: Profile, variant: Variant, seed: int):
+        """The variant's trained policy: (checkpoint, trajectory-model dir or None, train seconds, routing)."""
+        demos, _ = self.datasets(suite, profile)
+        track_dir, track_seconds, routing = self.track_model(suite.name, profile, variant.name)
+        flags = variant.policy_flags(profile)
+        if track_dir is not None:
+            flags.append(f"--policy.track_model_path={track_dir}")
+        out = self.cell_dir(suite, profile, variant, seed) / "train"
+        save_freq = profile.curve_every or max(1, profile.policy_steps // 4)
+        policy_dir, policy_seconds = self.train(variant.policy_type, demos, out, profile.policy_steps, profile, seed,
+                                                flags, save_freq=save_freq)  # fmt: skip
+        return policy_dir, track_dir, {"track_model": track_seconds, "policy": policy_seconds}, routing
+
+    def run_curve(self, suite_name: str, profile: Profile, variant_name: str, seed: int) -> list[dict]:
+        """Learning curve: every ``curve_every`` policy steps, success on the validation seeds, one JSON per point.
+
+        Each point's training minutes assume the policy steps cost alike (total policy seconds x step / steps).
+        Finished points are skipped, so an interrupted curve continues where it stopped."""
+        if not profile.curve_every:
+            raise ValueError(f"profile {profile.name!r} has curve_every=0: it saves no checkpoints to evaluate")
+        suite, variant = _suites()[suite_name], VARIANTS[variant_name]
+        policy_dir, _, seconds, _ = self.train_policy(suite, profile, variant, seed)
+        points = []
+        for step in range(profile.curve_every, profile.policy_steps + 1, profile.curve_every):
+            path = self.curve_point_path(suite.name, profile.name, variant.name, seed, step)
+            if not path.is_file():
+                checkpoint = policy_dir.parents[1] / f"{step:06d}" / "pretrained_model"
+                out = self.cell_dir(suite, profile, variant, seed) / "validation" / f"step{step:06d}"
+                per_episode = {t: self.evaluate(checkpoint, suite, t, profile, VALIDATION_SEED_START,
+                                                profile.validation_episodes, out / t)
+                               for t in profile.tasks_of(suite)}  # fmt: skip
+                per_task = {t: 100 * float(np.mean(r["success"])) for t, r in per_episode.items()}
+                point = {
+                    "suite": suite.name, "profile": profile.name, "variant": variant.name, "seed": seed,
+                    "policy_steps": step, "eval_seeds": {"start": VALIDATION_SEED_START,
+                                                         "count": profile.validation_episodes},
+                    "train_minutes": (seconds["track_model"] + seconds["policy"] * step / profile.policy_steps) / 60,
+                    "policy_minutes": seconds["policy"] * step / profile.policy_steps / 60,
+                    "per_task_success": per_task, "success": float(np.mean(list(per_task.values()))),
+                    "per_episode": per_episode,
+                }  # fmt: skip
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(json.dumps(point, indent=2) + "\n")
+            points.append(json.loads(path.read_text()))
+        return points
 
     def track_model(self, suite_name: str, profile: Profile, variant_name: str) -> tuple[Path | None, float, dict]:
         """The variant's trained trajectory model (None without tracks), its training seconds and final routing."""
@@ -262,7 +335,8 @@ class Grid:
         with _exclusive(out):
             return self.train("mate_track", videos, out / "train", profile.track_steps, profile, 0, flags)
 
-    def train(self, policy_type: str, dataset: Path, output_dir: Path, steps: int, profile: Profile, seed: int, flags) -> tuple[Path, float]:
+    def train(self, policy_type: str, dataset: Path, output_dir: Path, steps: int, profile: Profile, seed: int, flags,
+              save_freq: int | None = None) -> tuple[Path, float]:  # fmt: skip
         checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
         timing = output_dir.parent / f"{output_dir.name}_seconds.json"
         if checkpoint.is_dir() and timing.is_file():
@@ -277,7 +351,7 @@ class Grid:
                 str(BIN / "lerobot-train"), f"--policy.type={policy_type}", "--policy.device=cpu",
                 "--policy.push_to_hub=false", f"--dataset.repo_id=local/{dataset.name}", f"--dataset.root={dataset}",
                 f"--output_dir={output_dir}", f"--steps={steps}", f"--batch_size={profile.batch_size}",
-                "--num_workers=2", f"--save_freq={max(1, steps // 4)}", f"--log_freq={max(1, steps // 20)}",
+                "--num_workers=2", f"--save_freq={save_freq or max(1, steps // 4)}", f"--log_freq={max(1, steps // 20)}",
                 f"--seed={seed}", "--wandb.enable=false", *flags,
             ]  # fmt: skip
         started = time.perf_counter()
@@ -286,20 +360,28 @@ class Grid:
         timing.write_text(json.dumps({"seconds": seconds}))
         return checkpoint, seconds
 
-    def evaluate(self, policy_dir: Path, suite: Suite, task: str, profile: Profile, seed: int, episodes: int, out: Path) -> float:
-        info = out / "eval_info.json"
-        if not info.is_file():
-            cmd = [str(BIN / "lerobot-eval"), f"--policy.path={policy_dir}", f"--output_dir={out}",
-                   f"--eval.n_episodes={episodes}", "--eval.batch_size=1", f"--seed={seed}",
-                   *suite.env_flags(task, profile)]  # fmt: skip
+    def evaluate(self, policy_dir: Path, suite: Suite, task: str, profile: Profile, seed_start: int, episodes: int,
+                 out: Path) -> dict[str, list]:  # fmt: skip
+        """Per episode of ``task`` on env seeds ``seed_start, seed_start + 1, ...``: success (0/1), steps to
+        success (None if none) and the seed."""
+        info, steps_file = out / "eval_info.json", out / STEPS_FILE
+        if not info.is_file() or not steps_file.is_file():
+            batch = min(profile.eval_batch_size, episodes)
+            cmd = [sys.executable, str(REPO / "bench" / "eval_episodes.py"), f"--policy.path={policy_dir}",
+                   f"--output_dir={out}", f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch}",
+                   f"--seed={seed_start}", *suite.env_flags(task, profile)]  # fmt: skip
             if out.exists():  # an interrupted eval leaves a folder LeRobot would not overwrite
                 for stale in sorted(out.rglob("*"), reverse=True):
                     stale.unlink() if stale.is_file() else stale.rmdir()
                 out.rmdir()
             self._run(cmd, out.parent / f"{task}.log")
-        success = float(json.loads(info.read_text())["overall"]["pc_success"])
-        self.log(f"[grid] {task}: {success:.0f}% success over {episodes} episodes")
-        return success
+        (task_info,) = json.loads(info.read_text())["per_task"]
+        success = [int(bool(s)) for s in task_info["metrics"]["successes"]]
+        if len(success) != episodes:
+            raise RuntimeError(f"{info}: {len(success)} episodes, expected {episodes}; remove {out} to re-evaluate")
+        self.log(f"[grid] {task}: {100 * np.mean(success):.0f}% success over {episodes} episodes")
+        return {"success": success, "steps_to_success": json.loads(steps_file.read_text()),
+                "seeds": list(range(seed_start, seed_start + episodes))}
 
     def _env(self) -> dict[str, str]:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # progress lines as they happen, not per 8 KiB block
@@ -335,6 +417,13 @@ def _exclusive(folder: Path):
             yield
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _preset_moe(preset: str | None) -> dict | None:
+    """The trajectory-model MoE block a preset trains with (recorded in each cell: presets change over time)."""
+    from lerobot_mate.presets import preset_policy_fields
+
+    return preset_policy_fields(preset)["track_transformer"]["moe"] if preset else None
 
 
 def final_routing(telemetry: Path, last_rows: int = 10) -> dict[str, float]:

@@ -57,7 +57,7 @@ def model_card(checkpoint: Path, eval_info: dict | None) -> str:
             f"- Trajectory-model FFN: router `{moe.router}`"
             + (
                 ""
-                if moe.router == "dense"
+                if not moe.routed
                 else f", E={moe.num_experts}, k={moe.top_k}, sub-tokens h={moe.sub_tokens}, tau0={moe.temperature_init}"
                 f" ({'learnable' if moe.learnable_temperature else 'fixed'}), noise sigma={moe.noise_std}, "
                 f"capacity factor={moe.capacity_factor}"

@@ -1,18 +1,20 @@
-"""The FFN family of MATE: a dense FFN, the Switch (linear) router and the multi-modal cosine MoE (paper §4).
+"""The FFN family of MATE: a plain FFN, the linear and Switch routers and the multi-modal cosine MoE (paper §4).
 
 One module, :class:`MoEFFN`, fills the FFN slot of a pre-LN transformer block (``x = x + ffn(ln(x))``; the
-LayerNorm belongs to the block). :class:`MoEConfig` selects the row of the paper's routing ablation (Table 2):
+LayerNorm belongs to the block). :class:`MoEConfig` selects the row of the paper's routing ablation (Table 2);
+the shipped presets (``lerobot_mate/presets``) are these rows with experts sized to the dense FFN's FLOPs:
 
-==================  ==========  ==============  ============================================
-Table 2 row         ``router``  ``sub_tokens``  temperature / noise
-==================  ==========  ==============  ============================================
-baseline (ATM FFN)  dense       (ignored)       (ignored)
-Switch-MoE          linear      1               fixed tau = 1, sigma = 0
-Cosine-MoE          cosine      1               fixed tau, sigma = 0
-Cosine-MoE + T/N    cosine      1               learnable tau, sigma > 0
-Multi-Modal MoE     linear      h > 1           fixed tau = 1, sigma = 0
-MATE                cosine      h > 1           learnable tau, sigma > 0 (the defaults)
-==================  ==========  ==============  ============================================
+==================  ==========  ================  ==============  ============================================
+Table 2 row         ``router``  ``gate``          ``sub_tokens``  temperature / noise
+==================  ==========  ================  ==============  ============================================
+baseline (ATM FFN)  none        (ignored)         (ignored)       (ignored)
+Switch-MoE          linear      softmax_topk, k=1 1               fixed tau = 1, sigma = 0
+Linear-MoE          linear      topk_softmax      1               fixed tau = 1, sigma = 0
+Cosine-MoE          cosine      topk_softmax      1               fixed tau, sigma = 0
+Cosine-MoE + T/N    cosine      topk_softmax      1               learnable tau, sigma > 0
+Multi-Modal MoE     linear      topk_softmax      h > 1           fixed tau = 1, sigma = 0
+MATE                cosine      topk_softmax      h > 1           learnable tau, sigma > 0 (the defaults)
+==================  ==========  ================  ==============  ============================================
 
 Math, for an input ``x`` of shape (B, L, d), h = ``sub_tokens``, E = ``num_experts``, k = ``top_k``:
 
@@ -20,7 +22,8 @@ Math, for an input ``x`` of shape (B, L, d), h = ``sub_tokens``, E = ``num_exper
 2. §4.2  scores ``s_j W_gate + b_gate`` (linear) or ``cos(s_j, c_e)`` against learnable prototypes ``c_e``
    (cosine; with ``cosine_projection_dim`` the sub-token is first projected, ``cos(P s_j, c_e)``, as in X-MoE).
 3. §4.3  divide by the temperature tau, add ``N(0, sigma^2)`` noise in training mode only.
-4. Eq. (topk_softmax)  keep the k largest scores, ``G_j = softmax`` over those k.
+4. Eq. (topk_softmax)  keep the k largest scores, ``G_j = softmax`` over those k (``gate="topk_softmax"``);
+   or Switch's gate (``gate="softmax_topk"``): ``G_j`` = the k largest entries of the softmax over all E.
 5. §4.1  ``y_j = sum_k G_jk FFN_e(s_j)`` with experts d/h -> hidden -> d/h; merge the h sub-tokens back
    to (B, L, d) and apply ``W_merge`` (d x d, only when h > 1).
 
@@ -28,15 +31,20 @@ Choices the paper leaves open, made here:
 
 * ``W_mh`` has no bias, so it commutes with scaling and the cosine router stays invariant to the scale of
   each token (§4.2); ``W_merge`` has a bias (as in MH-MoE). An expert is ATM's FFN at width d/h
-  (Linear -> GELU -> Dropout -> Linear), hidden ``4 * (d // h)`` unless ``expert_hidden_dim`` is set; the
-  FFN's closing Dropout acts once on the MoE's output, after ``W_merge``.
+  (Linear -> GELU -> Dropout -> Linear), hidden ``4 * (d // h)`` unless ``expert_hidden_dim`` or
+  ``dense_flops_ratio`` is set; the FFN's closing Dropout acts once on the MoE's output, after ``W_merge``.
+* ``dense_flops_ratio = r`` sizes the experts so that the layer's matrix-product multiply-adds per token,
+  ``2 d^2 [h > 1] + 2 k d hidden`` (W_mh and W_merge, then k experts for each of the h sub-tokens), equal
+  those of a dense FFN of hidden width ``r d`` (``2 r d^2``): ``hidden = round(d (r - [h > 1]) / k)``. The
+  router's ``d E`` is left out: under 1 % of the layer for E <= 8 and r = 4.
 * Prototypes are initialised orthogonal with unit norm (E <= d/h gives E mutually orthogonal experts);
   the cosine normalises them, so only their direction matters.
 * ``tau = exp(log_tau)`` with ``log_tau`` clamped to ``[log TAU_MIN, log TAU_MAX]`` keeps tau positive and
   bounded; tau divides the scores of both routers. With ``learnable_temperature=False`` it is a fixed buffer.
 * Top-k then softmax over the kept scores, as the paper's Eq. (topk_softmax) says. With k = 1 that weight
   is identically 1, so the router then learns only through ``aux_loss``; the default k = 2 lets the task
-  loss reach the router through the softmax of the two kept scores.
+  loss reach the router through the softmax of the two kept scores. Switch's gate keeps the full-softmax
+  probability of the chosen expert, so its router learns from the task loss at k = 1.
 * Capacity (training mode only, so that a frozen model's predictions never depend on what else is in the
   batch): each expert takes at most ``ceil(capacity_factor * S * k / E)`` assignments per forward call,
   the group being the whole call (all samples, tokens, sub-tokens and the k choices). Assignments are
@@ -49,7 +57,8 @@ Choices the paper leaves open, made here:
   survive it. With E = 1, or when nothing was routed, the load is 1 (nothing is unbalanced).
 * ``aux_loss = aux_loss_coef * E * sum_e f_e P_e + z_loss_coef * mean_j(logsumexp_e logits_j)^2``, with
   ``f_e = c_e^route / (S k)`` (all k choices, before capacity), ``P_e`` the mean over sub-tokens of the full
-  softmax of the logits the routing used (after tau and noise). The balance term is 1 when balanced.
+  softmax of the logits the routing used (after tau and noise). The balance term is 1 when balanced; at
+  k = 1 it is Switch's load-balancing loss.
 * The experts' weights are stacked tensors (E, ...): an expert that gets no assignment in a step gets a
   zero gradient slice, every parameter takes part in every step, and DDP works with or without
   ``find_unused_parameters``.
@@ -60,24 +69,27 @@ group), so capacity keeps a prefix of each group; the experts then run in one fu
 forward. At inference (eval mode, where nothing is dropped) the layer may instead run every expert on
 every sub-token, in two GEMMs over the concatenated experts with the gates of the unchosen experts at zero:
 the same output to float rounding, without the sort, gathers and scatters that dominate a small batch's
-latency. It does so when that costs no more FLOPs than the dense FFN would (``E * hidden <= 4 * dim``, true
-for the multi-modal rows) and the (S, E * hidden) activations stay within ``ALL_EXPERTS_MAX_ELEMENTS``
-(measured on 2 CPU cores, MATE's layer at 193 tokens: 0.9 vs 1.3 ms at d = 128, one sample; 3.2 vs 2.5 ms
-at d = 384, where the activations no longer stay in cache). ``last_routing`` is telemetry, detached,
-except ``aux_loss``; ``expert_index`` (B, L, h, k) is enough to count which experts any labelling of the
-tokens (e.g. by modality) goes to.
+latency. It does so when that costs no more FLOPs than the dense FFN would (``E * hidden <= 4 * dim``)
+and the (S, E * hidden) activations stay within ``ALL_EXPERTS_MAX_ELEMENTS``, beyond which they no longer
+stay in a CPU's cache (timings: ``benchmarks/bench_inference.json``). ``last_routing`` is telemetry,
+detached, except ``aux_loss``; ``expert_index`` (B, L, h, k) is enough to count which experts any labelling
+of the tokens (e.g. by modality) goes to.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-ROUTERS = ("dense", "linear", "cosine")
+ROUTERS = ("none", "linear", "cosine")  # "none": no router, the plain dense FFN
+# Deprecated spellings of a router, still accepted (checkpoints' config.json files say "dense").
+DEPRECATED_ROUTERS = {"dense": "none"}
+GATES = ("topk_softmax", "softmax_topk")
 # Bounds of the temperature tau (§4.3); 1 / TAU_MIN = 100 is Tutel's cap on the cosine logit scale.
 TAU_MIN, TAU_MAX = 0.01, 100.0
 # Hidden activations per chunk of the fused expert FFN on a CPU (8 MiB in float32, small enough to stay in cache).
@@ -93,14 +105,21 @@ class MoEConfig:
     The fields a user most likely changes are ``router``, ``num_experts``, ``top_k`` and ``sub_tokens``.
 
     Args:
-        router: "dense" (a plain FFN; every other field but ``expert_hidden_dim`` and ``dropout`` is ignored),
-            "linear" (Switch router ``s W_gate + b_gate``) or "cosine" (cosine similarity to prototypes, §4.2).
+        router: "none" (no router: a plain dense FFN; every other field but ``expert_hidden_dim`` and
+            ``dropout`` is ignored), "linear" (``s W_gate + b_gate``) or "cosine" (cosine similarity to
+            prototypes, §4.2). "dense" is a deprecated alias of "none", still read from older config files.
+        gate: how the routing weights come from the logits: "topk_softmax" (the paper's Eq. (topk_softmax):
+            softmax over the k kept logits) or "softmax_topk" (Switch: the k largest entries of the softmax over
+            all E logits, not renormalised).
         num_experts: E, the number of expert FFNs per MoE layer.
-        top_k: k, the experts each sub-token is sent to. With k = 1 the weight softmax(top-1) is 1 and the
-            router learns only from ``aux_loss``.
+        top_k: k, the experts each sub-token is sent to. With k = 1 and gate "topk_softmax" the weight
+            softmax(top-1) is 1 and the router learns only from ``aux_loss``.
         sub_tokens: h. 1 routes whole tokens; h > 1 is the multi-modal MoE (§4.1): a d x d ``W_mh`` before
             the split into h sub-tokens of size d / h and a d x d ``W_merge`` after. d must divide by h.
-        expert_hidden_dim: hidden width of each expert; None means ``4 * (d // h)`` (``4 * d`` for "dense").
+        expert_hidden_dim: hidden width of each expert; None means ``4 * (d // h)`` (``4 * d`` for "none").
+        dense_flops_ratio: None, or r: size the experts so that the layer's active multiply-adds per token
+            match a dense FFN of hidden width ``r * d`` (module docstring; ATM's FFN is r = 4). Excludes
+            ``expert_hidden_dim``.
         cosine_projection_dim: None routes on the raw sub-token (the paper); an int projects it first with a
             bias-free linear map P to this width (X-MoE style), and the prototypes live in that space.
         temperature_init: initial tau (§4.3), in (TAU_MIN, TAU_MAX]. Cosine scores lie in [-1, 1], so
@@ -124,10 +143,12 @@ class MoEConfig:
     """
 
     router: str = "cosine"
+    gate: str = "topk_softmax"
     num_experts: int = 4
     top_k: int = 2
     sub_tokens: int = 8
     expert_hidden_dim: int | None = None
+    dense_flops_ratio: float | None = None
     cosine_projection_dim: int | None = None
     temperature_init: float = 0.5
     learnable_temperature: bool = True
@@ -143,12 +164,20 @@ class MoEConfig:
             if not ok:
                 raise ValueError(f"MoEConfig.{name}={getattr(self, name)!r}: {why}")
 
+        if self.router in DEPRECATED_ROUTERS:
+            new = DEPRECATED_ROUTERS[self.router]
+            warnings.warn(f"MoEConfig.router={self.router!r} is deprecated; use {new!r}", FutureWarning, stacklevel=3)
+            self.router = new
         require(self.router in ROUTERS, "router", f"must be one of {ROUTERS}")
         require(self.expert_hidden_dim is None or self.expert_hidden_dim >= 1, "expert_hidden_dim", "must be >= 1")
         require(0.0 <= self.dropout < 1.0, "dropout", "must be in [0, 1)")
         require(self.layers is None or all(isinstance(i, int) for i in self.layers), "layers", "must be ints")
-        if self.router == "dense":
+        if not self.routed:
             return
+        require(self.gate in GATES, "gate", f"must be one of {GATES}")
+        require(self.dense_flops_ratio is None or self.dense_flops_ratio > 0, "dense_flops_ratio", "must be > 0")
+        require(self.dense_flops_ratio is None or self.expert_hidden_dim is None, "dense_flops_ratio",
+                f"sizes the experts, so expert_hidden_dim={self.expert_hidden_dim} must be None")
         require(self.num_experts >= 1, "num_experts", "must be >= 1")
         require(self.top_k >= 1, "top_k", "must be >= 1")
         require(self.top_k <= self.num_experts, "top_k", f"must be <= num_experts={self.num_experts}")
@@ -162,12 +191,26 @@ class MoEConfig:
         require(self.aux_loss_coef >= 0.0, "aux_loss_coef", "must be >= 0")
         require(self.z_loss_coef >= 0.0, "z_loss_coef", "must be >= 0")
 
+    @property
+    def routed(self) -> bool:
+        """Whether this is a mixture of experts (False: the plain dense FFN)."""
+        return self.router != "none"
+
+    def expert_hidden(self, dim: int) -> int:
+        """Hidden width of each expert in a layer of width ``dim`` (of the FFN itself when not routed)."""
+        if not self.routed:
+            return self.expert_hidden_dim or 4 * dim
+        h = self.sub_tokens
+        if self.dense_flops_ratio is not None:
+            return max(1, round(dim * (self.dense_flops_ratio - (h > 1)) / self.top_k))
+        return self.expert_hidden_dim or 4 * (dim // h)
+
     def uses_moe(self, layer_index: int, depth: int) -> bool:
         """Whether layer ``layer_index`` of a ``depth``-layer transformer routes (False for every layer if dense)."""
         if self.layers is not None and not all(-depth <= i < depth for i in self.layers):
             raise ValueError(f"MoEConfig.layers={self.layers}: every index must lie in [-{depth}, {depth})")
         in_layers = self.layers is None or layer_index in {i % depth for i in self.layers}
-        return self.router != "dense" and in_layers
+        return self.routed and in_layers
 
 
 @dataclass
@@ -289,7 +332,7 @@ class _ExpertFFNDispatch(torch.autograd.Function):
 class MoEFFN(nn.Module):
     """The FFN sublayer: ``forward(x[B, L, dim]) -> [B, L, dim]``; a routed forward sets ``last_routing``.
 
-    With ``router="dense"`` it is a plain FFN and ``last_routing`` stays None, so a model sums
+    With ``router="none"`` it is a plain FFN and ``last_routing`` stays None, so a model sums
     ``ffn.last_routing.aux_loss`` (and averages the loads) over the layers where it is not None.
     """
 
@@ -297,14 +340,14 @@ class MoEFFN(nn.Module):
         super().__init__()
         self.config = config
         self.last_routing: Routing | None = None
-        if config.router == "dense":
-            self.ffn = feed_forward(dim, config.expert_hidden_dim or 4 * dim, config.dropout)
+        if not config.routed:
+            self.ffn = feed_forward(dim, config.expert_hidden(dim), config.dropout)
             return
         h, E = config.sub_tokens, config.num_experts
         if dim % h != 0:
             raise ValueError(f"MoEConfig.sub_tokens={h} must divide the model width dim={dim}")
         self.sub_dim = d_s = dim // h
-        hidden = config.expert_hidden_dim or 4 * d_s
+        hidden = config.expert_hidden(dim)
         if h > 1:
             self.W_mh = nn.Linear(dim, dim, bias=False)  # §4.1 projection into the diversified latent space
             self.W_merge = nn.Linear(dim, dim)  # §4.1 refinement after merging the sub-tokens
@@ -327,6 +370,21 @@ class MoEFFN(nn.Module):
         self.dropout = nn.Dropout(config.dropout)
         self.infer_all_experts = E * hidden <= 4 * dim  # module docstring, "Dispatch"
 
+    def active_macs_per_token(self) -> int:
+        """Multiply-adds of the matrix products one token goes through, routing included, read from the
+        built weights (biases, activations and the softmax left out); matches a dense FFN's when sized by
+        ``dense_flops_ratio``."""
+        if not self.config.routed:
+            return sum(layer.weight.numel() for layer in self.ffn if isinstance(layer, nn.Linear))
+        h, k = self.config.sub_tokens, self.config.top_k
+        macs = self.W_mh.weight.numel() + self.W_merge.weight.numel() if h > 1 else 0
+        if self.config.router == "linear":
+            router = self.W_gate.weight.numel()
+        else:
+            router = self.prototypes.numel() + (self.P.weight.numel() if self.P is not None else 0)
+        expert = self.expert_w1[0].numel() + self.expert_w2[0].numel()
+        return macs + h * (router + k * expert)
+
     @property
     def tau(self) -> torch.Tensor:
         """The routing temperature, kept in [TAU_MIN, TAU_MAX] (§4.3)."""
@@ -347,15 +405,18 @@ class MoEFFN(nn.Module):
         return logits
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.config.router == "dense":
+        if not self.config.routed:
             return self.ffn(x)
         B, L, dim = x.shape
         h, k = self.config.sub_tokens, self.config.top_k
         u = self.W_mh(x) if h > 1 else x  # (B, L, d)
         s = u.reshape(B * L * h, self.sub_dim)  # (S, d/h): sub-token j of token i is row i*h + j
         logits = self.route_logits(s)  # (S, E)
-        top_logits, expert_index = logits.topk(k, dim=-1)  # (S, k), k distinct experts per sub-token
-        weights = _softmax_rows(top_logits)  # (S, k) Eq. (topk_softmax)
+        if self.config.gate == "softmax_topk":  # Switch: probabilities of the full softmax, not renormalised
+            weights, expert_index = _softmax_rows(logits).topk(k, dim=-1)  # (S, k)
+        else:
+            top_logits, expert_index = logits.topk(k, dim=-1)  # (S, k), k distinct experts per sub-token
+            weights = _softmax_rows(top_logits)  # (S, k) Eq. (topk_softmax)
         E, hidden = self.expert_w1.shape[:2]
         if self.infer_all_experts and not self.training and s.shape[0] * E * hidden <= ALL_EXPERTS_MAX_ELEMENTS:
             y, kept, route_counts, processed_counts, capacity = self._all_experts(s, expert_index, weights)

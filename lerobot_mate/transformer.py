@@ -85,7 +85,7 @@ class Transformer(nn.Module):
         heads, dim_head, kv_heads: attention shape (``kv_heads=1``: multi-query attention).
         ffn_hidden_dim: hidden width of the dense FFN layers.
         dropout: dense-FFN dropout (MoE layers use ``moe.dropout``); attn_dropout: attention dropout.
-        moe: which layers hold a mixture of experts and how they route; ``router="dense"`` means none.
+        moe: which layers hold a mixture of experts and how they route; ``router="none"`` means none.
     """
 
     def __init__(
@@ -101,8 +101,8 @@ class Transformer(nn.Module):
         moe: MoEConfig,
     ):
         super().__init__()
-        dense = MoEConfig(router="dense", expert_hidden_dim=ffn_hidden_dim, dropout=dropout)
-        self.moe_layers = [i for i in range(depth) if moe.router != "dense" and moe.uses_moe(i, depth)]
+        dense = MoEConfig(router="none", expert_hidden_dim=ffn_hidden_dim, dropout=dropout)
+        self.moe_layers = [i for i in range(depth) if moe.uses_moe(i, depth)]
         self.blocks = nn.ModuleList(
             TransformerBlock(
                 dim,

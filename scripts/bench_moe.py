@@ -5,8 +5,9 @@ mode (noise, capacity and dropout on). The variants are the paper's Table 2 rows
 the ``policy.track_transformer.moe`` block of ``configs/policy/<name>.json`` (``baseline`` is ATM's dense
 FFN of width 4 d).
 
-FLOP matching. The active multiply-accumulates per token of one forward, counting matrix products only
-(biases, activations, normalisation, softmax, sort and gather are not counted), are
+FLOP matching. The active multiply-accumulates per token of one forward (``MoEFFN.active_macs_per_token``,
+read from the built weights), counting matrix products only (biases, activations, normalisation, softmax,
+sort and gather are not counted), are
 
 * dense FFN of hidden width H: ``2 d H``;
 * MoE: ``2 d^2`` for ``W_mh`` and ``W_merge`` when h > 1, plus the router on each of the h sub-tokens
@@ -33,34 +34,19 @@ import json
 import os
 import platform
 import statistics
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
 
 import torch
 
-from lerobot_mate.moe import MoEConfig, MoEFFN
-from lerobot_mate.presets import preset_policy_fields
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 
-TABLE_2 = ("baseline", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate")
+from bench.moe_cost import TABLE2_PRESETS, preset_moe  # noqa: E402
+from lerobot_mate.moe import MoEConfig, MoEFFN  # noqa: E402
 
-
-def preset_moe(name: str) -> MoEConfig:
-    """The ``policy.track_transformer.moe`` block of the preset ``name``."""
-    return MoEConfig(**preset_policy_fields(name)["track_transformer"]["moe"])
-
-
-def active_macs_per_token(dim: int, cfg: MoEConfig) -> int:
-    """Matrix-product multiply-accumulates per token of one forward (module docstring)."""
-    if cfg.router == "dense":
-        return 2 * dim * (cfg.expert_hidden_dim or 4 * dim)
-    h, E, k = cfg.sub_tokens, cfg.num_experts, cfg.top_k
-    sub = dim // h
-    hidden = cfg.expert_hidden_dim or 4 * sub
-    merge = 2 * dim * dim if h > 1 else 0
-    p = cfg.cosine_projection_dim if cfg.router == "cosine" else None
-    router = h * (sub * p + p * E if p else sub * E)
-    return merge + router + h * k * 2 * sub * hidden
+TABLE_2 = TABLE2_PRESETS
 
 
 def time_fwd_bwd(module: torch.nn.Module, x: torch.Tensor, grad: torch.Tensor) -> float:
@@ -94,11 +80,11 @@ def main() -> None:
     grad = torch.randn_like(x)
     pairs = {}
     for name in TABLE_2:
-        cfg = preset_moe(name)
-        macs = active_macs_per_token(args.dim, cfg)
+        moe = MoEFFN(args.dim, preset_moe(name)).train()
+        macs = moe.active_macs_per_token()
         hidden = round(macs / (2 * args.dim))
-        twin = MoEConfig(router="dense", expert_hidden_dim=hidden, dropout=cfg.dropout)
-        pairs[name] = (MoEFFN(args.dim, cfg).train(), MoEFFN(args.dim, twin).train(), macs, hidden)
+        twin = MoEConfig(router="none", expert_hidden_dim=hidden, dropout=moe.config.dropout)
+        pairs[name] = (moe, MoEFFN(args.dim, twin).train(), macs, hidden)
 
     times = {name: ([], []) for name in pairs}
     names = list(pairs)

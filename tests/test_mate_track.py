@@ -56,7 +56,7 @@ def random_batch(config: MATETrackConfig, batch_size=3) -> dict[str, torch.Tenso
 
 def test_presets_exist_for_every_table2_row():
     names = set(PRESETS)
-    assert names >= {"baseline", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate"}
+    assert names >= {"baseline", "switch", "linear_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate"}
 
 
 @pytest.mark.parametrize("preset", PRESETS)
@@ -67,7 +67,7 @@ def test_every_preset_trains_forward_backward(preset):
     assert torch.isfinite(loss)
     loss.backward()
     assert all(p.grad is not None for n, p in policy.named_parameters() if "patch_embed" in n or "track_head" in n)
-    if policy.config.track_transformer.moe.router != "dense":
+    if policy.config.track_transformer.moe.routed:
         assert 0.0 <= info["route_load"] <= 1.0 and 0.0 <= info["processed_load"] <= 1.0
     else:
         assert "route_load" not in info

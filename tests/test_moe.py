@@ -47,9 +47,10 @@ def reference_forward(m: MoEFFN, x: torch.Tensor) -> torch.Tensor:
 @pytest.mark.parametrize(
     "fields",
     [
-        dict(router="dense"),
-        dict(router="dense", expert_hidden_dim=48),
+        dict(router="none"),
+        dict(router="none", expert_hidden_dim=48),
         dict(router="linear", sub_tokens=1),
+        dict(router="linear", sub_tokens=1, gate="softmax_topk", top_k=1),
         dict(router="linear", sub_tokens=4),
         dict(router="cosine", sub_tokens=1),
         dict(router="cosine", sub_tokens=4),
@@ -65,14 +66,17 @@ def test_shapes_and_routing_fields(fields, train):
     assert out.shape == x.shape
     out.sum().backward()
     r = m.last_routing
-    if fields["router"] == "dense":
+    if fields["router"] == "none":
         assert r is None
         return
     cfg = m.config
     shape = (*x.shape[:2], cfg.sub_tokens, cfg.top_k)
     assert r.expert_index.shape == r.weights.shape == r.kept.shape == shape
     assert r.expert_index.dtype == torch.long and not r.weights.requires_grad
-    assert torch.allclose(r.weights.sum(-1), torch.ones(shape[:-1]))
+    if cfg.gate == "topk_softmax":
+        assert torch.allclose(r.weights.sum(-1), torch.ones(shape[:-1]))
+    else:  # Switch: probabilities of the full softmax, below 1 whenever another expert has any mass
+        assert (r.weights.sum(-1) < 1).all() and (r.weights > 0).all()
     assert sum(r.route_counts) == math.prod(shape)
     for load in (r.route_load, r.processed_load):
         assert isinstance(load, float) and 0.0 <= load <= 1.0
@@ -293,7 +297,7 @@ def test_uses_moe():
     cfg = MoEConfig(layers=[0, 4, -1])
     assert [cfg.uses_moe(i, 8) for i in range(8)] == [True, False, False, False, True, False, False, True]
     assert all(MoEConfig().uses_moe(i, 8) for i in range(8))
-    assert not MoEConfig(router="dense").uses_moe(0, 8)
+    assert not MoEConfig(router="none").uses_moe(0, 8)
     with pytest.raises(ValueError, match="layers"):
         MoEConfig(layers=[8]).uses_moe(0, 8)
 
@@ -302,6 +306,9 @@ def test_uses_moe():
     "fields, field",
     [
         (dict(router="switch"), "router"),
+        (dict(gate="softmax"), "gate"),
+        (dict(dense_flops_ratio=0.0), "dense_flops_ratio"),
+        (dict(dense_flops_ratio=4.0, expert_hidden_dim=64), "dense_flops_ratio"),
         (dict(top_k=5, num_experts=4), "top_k"),
         (dict(top_k=0), "top_k"),
         (dict(num_experts=0, top_k=0), "num_experts"),
@@ -329,8 +336,8 @@ def test_bench_script_smoke(tmp_path, monkeypatch, capsys):
     spec = importlib.util.spec_from_file_location("bench_moe", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    assert bench.active_macs_per_token(384, MoEConfig(router="dense")) == 2 * 384 * 1536
-    assert bench.active_macs_per_token(384, MoEConfig()) == 2 * 384**2 + 8 * 48 * 4 + 8 * 2 * 2 * 48 * 192
+    assert MoEFFN(384, MoEConfig(router="none")).active_macs_per_token() == 2 * 384 * 1536
+    assert MoEFFN(384, MoEConfig()).active_macs_per_token() == 2 * 384**2 + 8 * 48 * 4 + 8 * 2 * 2 * 48 * 192
     out = tmp_path / "bench.json"
     argv = ["bench_moe.py", "--batch", "2", "--tokens", "5", "--dim", "32", "--repeats", "1", "--warmup", "0",
             "--threads", "1", "--out", str(out)]
@@ -340,3 +347,105 @@ def test_bench_script_smoke(tmp_path, monkeypatch, capsys):
     assert [row["variant"] for row in result["rows"]] == list(bench.TABLE_2)
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last == f"mate_moe/dense_ffn fwd+bwd ratio: {result['mate_ratio']:.3f}"
+
+
+def test_dense_router_name_is_a_deprecated_alias_of_none():
+    """Checkpoints' config.json files and older code say router="dense": they still build the plain FFN."""
+    with pytest.warns(FutureWarning, match="router='dense' is deprecated"):
+        cfg = MoEConfig(router="dense", expert_hidden_dim=48)
+    assert cfg.router == "none" and not cfg.routed
+    torch.manual_seed(0)
+    old = MoEFFN(DIM, cfg)
+    torch.manual_seed(0)
+    new = MoEFFN(DIM, MoEConfig(router="none", expert_hidden_dim=48))
+    assert old.state_dict().keys() == new.state_dict().keys()
+    x = inputs()
+    torch.testing.assert_close(old.eval()(x), new.eval()(x))
+
+
+def test_switch_gate_is_the_full_softmax_probability_of_the_top_expert():
+    m = make(router="linear", gate="softmax_topk", top_k=1, sub_tokens=1, temperature_init=0.5)
+    x = inputs()
+    m(x)
+    probs = (m.W_gate(x) / 0.5).softmax(-1)
+    top, index = probs.max(-1)
+    r = m.last_routing
+    assert torch.equal(r.expert_index[..., 0, 0], index)
+    torch.testing.assert_close(r.weights[..., 0, 0], top)
+
+
+def test_switch_gate_trains_its_router_from_the_task_loss_at_top1():
+    m = make(train=True, router="linear", gate="softmax_topk", top_k=1, sub_tokens=1, aux_loss_coef=0.0)
+    m(inputs()).square().sum().backward()
+    assert m.W_gate.weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("sub_tokens, top_k", [(1, 1), (1, 2), (8, 2), (4, 3)])
+@pytest.mark.parametrize("dim", [128, 384])
+def test_dense_flops_ratio_matches_the_dense_ffn_active_macs(sub_tokens, top_k, dim):
+    dense = MoEFFN(dim, MoEConfig(router="none", expert_hidden_dim=4 * dim))
+    moe_layer = MoEFFN(dim, MoEConfig(sub_tokens=sub_tokens, top_k=top_k, num_experts=4, dense_flops_ratio=4.0))
+    ratio = moe_layer.active_macs_per_token() / dense.active_macs_per_token()
+    assert abs(ratio - 1) < 0.02
+    # counted from the built weights: one sub-token's k experts, times h, plus W_mh and W_merge
+    d_s, hidden = dim // sub_tokens, moe_layer.expert_w1.shape[1]
+    merge = 2 * dim * dim if sub_tokens > 1 else 0
+    assert moe_layer.active_macs_per_token() == merge + sub_tokens * (4 * d_s + top_k * 2 * d_s * hidden)
+
+
+def _profile_track_width(profile) -> tuple[int, int]:
+    """(dim, ffn_hidden_dim) of a benchmark profile's trajectory model: its flags over the config defaults."""
+    from lerobot_mate.policies.mate_track.configuration_mate_track import TrackTransformerConfig
+
+    values = {"dim": TrackTransformerConfig.dim, "ffn_hidden_dim": TrackTransformerConfig.ffn_hidden_dim}
+    for flag in profile.track_flags:
+        key, value = flag.removeprefix("--policy.track_transformer.").split("=")
+        if key in values:
+            values[key] = int(value)
+    return values["dim"], values["ffn_hidden_dim"]
+
+
+@pytest.mark.parametrize("profile", ["cpu_paired", "paper"])
+def test_table2_presets_match_the_dense_ffn_in_flops_dropout_and_losses(profile):
+    """Counted from the layers the presets build at the profile's width, not from a formula."""
+    from bench.grid import PROFILES
+    from bench.moe_cost import TABLE2_PRESETS, layer_costs
+
+    costs = {row.preset: row for row in layer_costs(*_profile_track_width(PROFILES[profile]))}
+    assert set(costs) == set(TABLE2_PRESETS)
+    dense = costs.pop("baseline")
+    for row in costs.values():
+        assert abs(row.macs_vs_dense - 1) <= 0.10, row
+        assert row.dropout == dense.dropout, row
+    assert len({(row.aux_loss_coef, row.z_loss_coef) for row in costs.values()}) == 1
+
+
+def _differing_fields(a: str, b: str) -> set[str]:
+    from dataclasses import asdict
+
+    from bench.moe_cost import preset_moe
+
+    fa, fb = asdict(preset_moe(a)), asdict(preset_moe(b))
+    return {key for key in fa if fa[key] != fb[key]}
+
+
+@pytest.mark.parametrize(
+    "a, b, fields",
+    [
+        ("linear_moe", "switch", {"gate", "top_k"}),  # Switch's own gate: softmax over all, then top-1
+        ("linear_moe", "cosine_moe", {"router", "temperature_init"}),  # tau is moot for a learned linear scale
+        ("cosine_moe", "cosine_moe_tn", {"learnable_temperature", "noise_std"}),
+        ("linear_moe", "mm_moe", {"sub_tokens"}),
+        ("cosine_moe_tn", "mate", {"sub_tokens"}),
+        *((name, f"{name}_noaux", {"aux_loss_coef"}) for name in ("cosine_moe", "cosine_moe_tn", "mm_moe", "mate")),
+    ],
+)
+def test_table2_rows_differ_only_in_what_their_names_say(a, b, fields):
+    assert _differing_fields(a, b) == fields
+
+
+def test_old_switch_moe_preset_name_resolves_to_linear_moe():
+    from lerobot_mate.presets import preset_path
+
+    with pytest.warns(FutureWarning, match="switch_moe"):
+        assert preset_path("switch_moe") == preset_path("linear_moe")

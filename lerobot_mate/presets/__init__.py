@@ -9,8 +9,12 @@ from any install, ask the package for the path::
 """
 
 import json
+import warnings
 from importlib.resources import files
 from pathlib import Path
+
+# Old preset names, still resolved: "switch_moe" was a top-2 linear router, not Switch's gate.
+DEPRECATED_PRESETS = {"switch_moe": "linear_moe"}
 
 
 def preset_names() -> list[str]:
@@ -20,6 +24,9 @@ def preset_names() -> list[str]:
 
 def preset_path(name: str) -> Path:
     """Path of the preset ``name`` (e.g. "mate"), for ``--config_path``."""
+    if name in DEPRECATED_PRESETS:
+        warnings.warn(f"Preset {name!r} is deprecated; use {DEPRECATED_PRESETS[name]!r}", FutureWarning, stacklevel=2)
+        name = DEPRECATED_PRESETS[name]
     if name not in preset_names():
         raise ValueError(f"No preset {name!r}; the presets are {preset_names()}.")
     return Path(str(files(__name__).joinpath(f"{name}.json")))

@@ -83,7 +83,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     head_hidden_dim: int = 1024
     head_layers: int = 2
     dropout: float = 0.1
-    moe: MoEConfig = field(default_factory=lambda: MoEConfig(router="dense"))
+    moe: MoEConfig = field(default_factory=lambda: MoEConfig(router="none"))
 
     augment_shift: int = 4
     augment_prob: float = 0.9

@@ -1,0 +1,46 @@
+"""``lerobot-eval`` that also writes, per episode, the step at which it first succeeded.
+
+LeRobot 0.4.4's ``eval_info.json`` keeps each episode's success but not when it came. This runs LeRobot's
+own ``eval_main`` with the same flags, its ``rollout`` wrapped to note each batch's first successful step
+per env, and writes them in episode order (None: no success) to ``<output_dir>/episode_steps.json``.
+Episode i of a run uses the env seed ``--seed + i`` whatever ``--eval.batch_size`` is
+(``lerobot_eval.eval_policy`` seeds batch b with ``seed + b * batch_size + env index``).
+
+    python bench/eval_episodes.py --policy.path=... --env.type=mwsuite --seed=1000 --output_dir=...
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+STEPS_FILE = "episode_steps.json"
+
+
+def steps_to_success(success: torch.Tensor) -> list[int | None]:
+    """(batch, steps) bool -> the 1-based step of each row's first success, None where it never succeeded."""
+    first = success.int().argmax(dim=1)
+    return [int(step) + 1 if row.any() else None for step, row in zip(first, success)]
+
+
+def main() -> None:
+    from lerobot.scripts import lerobot_eval
+
+    steps: list[int | None] = []
+    rollout = lerobot_eval.rollout
+
+    def recording_rollout(*args, **kwargs):
+        data = rollout(*args, **kwargs)
+        steps.extend(steps_to_success(data["success"]))
+        return data
+
+    lerobot_eval.rollout = recording_rollout  # eval_policy looks it up in the module at each batch
+    lerobot_eval.main()
+    out = Path(next(arg.split("=", 1)[1] for arg in sys.argv if arg.startswith("--output_dir=")))
+    n_episodes = json.loads((out / "eval_info.json").read_text())["overall"]["n_episodes"]
+    (out / STEPS_FILE).write_text(json.dumps(steps[:n_episodes]))
+
+
+if __name__ == "__main__":
+    main()
