@@ -1,22 +1,42 @@
-"""Turn benchmark cells into ``benchmarks/RESULTS.md``: the paper's Table 1 and Table 2 layouts."""
+"""Turn benchmark cells into ``benchmarks/RESULTS.md``: the paper's Table 1 and Table 2 layouts.
+
+Every success figure is the mean over training seeds with a 95 % interval from a hierarchical bootstrap
+(seeds, then episodes; :mod:`bench.stats`), and every ordering of the paper is judged on the paired
+difference of the two rows. Cells are grouped by suite, profile and protocol: cells that record no
+per-episode results are the old protocol (5 episodes on seeds tied to the training seed, before the
+matched Table 2 presets) and are labelled so.
+"""
 
 import json
 from pathlib import Path
 
 import numpy as np
 
+from bench import stats
+from bench.moe_cost import cost_table
+
 # The paper's averages over the four LIBERO suites (10 demos per task), for comparison only:
 # a different benchmark (LIBERO, 128 px, 20 rollouts per task) and a far larger compute budget.
 PAPER_TABLE1 = {"bc": 37.50, "baseline": 54.92, "mate": 59.67}
-PAPER_TABLE2 = {"baseline": 54.92, "switch_moe": 52.88, "cosine_moe": 53.25, "cosine_moe_tn": 54.0, "mm_moe": 52.75, "mate": 59.67}
+PAPER_TABLE2 = {"baseline": 54.92, "switch": 52.88, "switch_moe": 52.88, "cosine_moe": 53.25, "cosine_moe_tn": 54.0,
+                "mm_moe": 52.75, "mate": 59.67}  # fmt: skip
 PAPER_PINGPONG = {"baseline": 76.0, "mate": 85.0}
 TABLE1_ROWS = ("bc", "act", "diffusion", "baseline", "mate")
-TABLE2_ROWS = ("baseline", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate")
+# switch_moe: the old top-2 linear preset's name, in cells of the old protocol only
+TABLE2_ROWS = ("baseline", "switch", "linear_moe", "switch_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate")
+# The trajectory models' widths whose per-layer parameters and FLOPs RESULTS.md lists: cpu profiles, paper.
+COST_WIDTHS = ((128, 512), (384, 1536))
+OLD_PROTOCOL = ("old protocol: per-task rates only, 5 episodes on env seeds tied to the training seed, "
+                "presets before the matched Table 2 rows (unmatched presets)")  # fmt: skip
+PAIRED_PROTOCOL = "paired protocol: per-episode results on one shared list of evaluation seeds"
 FIGURES = {
     "routing_load.png": "Fig. 4 layout: route and processed load of the trajectory model over training, without "
     "(MM-MoE: linear router, tau = 1, no noise) and with (MATE: cosine router, learnable tau, noise) T/N.",
+    "routing_load_noaux.png": "Fig. 4 layout without the load-balancing loss (aux_loss_coef = 0): cosine router "
+    "without and with T/N, and MM-MoE vs MATE.",
     "expert_assignment.png": "Share of each modality's sub-token assignments that each expert of MATE's "
     "trajectory model receives (0.25 = no preference among 4 experts).",
+    "learning_curves.png": "Success on the validation seeds against training CPU-minutes (`cpu_curves`).",
 }
 
 
@@ -24,69 +44,76 @@ def load_cells(cells_dir: str | Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(Path(cells_dir).glob("*.json"))]
 
 
-def _mean_std(values: list[float]) -> str:
-    if not values:
-        return "-"
-    return f"{np.mean(values):.1f} ± {np.std(values):.1f}" if len(values) > 1 else f"{values[0]:.1f}"
+def protocol(cell: dict) -> str:
+    return PAIRED_PROTOCOL if "per_episode" in cell else OLD_PROTOCOL
 
 
-def _table(chosen: list[dict], rows, paper: dict[str, float]) -> list[str]:
-    """One row per variant of ``rows`` among ``chosen`` (the cells of one suite and profile)."""
-    tasks = sorted({t for c in chosen for t in c["per_task_success"]})
+def _tasks(chosen: list[dict]) -> list[str]:
+    return sorted({t for c in chosen for t in c["per_task_success"]})
+
+
+def _table(chosen: list[dict], rows, paper: dict[str, float], expert: dict | None = None) -> list[str]:
+    """One row per variant of ``rows`` among ``chosen`` (the cells of one suite, profile and protocol)."""
+    tasks = _tasks(chosen)
     lines = ["| method | " + " | ".join(tasks) + " | average | seeds | train min (track + policy) | paper (LIBERO avg) |",
              "|---|" + "---|" * (len(tasks) + 4)]  # fmt: skip
+    if expert is not None and set(tasks) <= set(expert["per_task"]):
+        per_task = [f"{expert['per_task'][t]['success_rate']:.0f} (median {expert['per_task'][t]['steps_median']:g} steps)"
+                    if expert["per_task"][t]["steps_median"] is not None else "0" for t in tasks]  # fmt: skip
+        average = np.mean([expert["per_task"][t]["success_rate"] for t in tasks])
+        lines.append(f"| scripted expert | " + " | ".join(per_task) + f" | {average:.1f} | - | - | |")
     for variant in rows:
         runs = _runs(chosen, variant)
         if not runs:
             continue
-        per_task = [_mean_std([r["per_task_success"][t] for r in runs if t in r["per_task_success"]]) for t in tasks]
+        per_task, average = stats.estimate(stats.success_array(runs, tasks))
         reference = f"{paper[variant]:.2f}" if variant in paper else ""
         track, policy = (np.mean([r["train_seconds"][k] for r in runs]) / 60 for k in ("track_model", "policy"))
-        lines.append(f"| {variant} | " + " | ".join(per_task) + f" | {_mean_std([r['success'] for r in runs])} | "
+        lines.append(f"| {variant} | " + " | ".join(map(str, per_task)) + f" | {average} | "
                      f"{len(runs)} | {track:.1f} + {policy:.1f} | {reference} |")  # fmt: skip
     return lines
 
 
 def _runs(chosen: list[dict], variant: str) -> list[dict]:
-    return [c for c in chosen if c["variant"] == variant]
-
-
-def _successes(chosen: list[dict], variant: str) -> list[float]:
-    return [c["success"] for c in _runs(chosen, variant)]
+    return sorted((c for c in chosen if c["variant"] == variant), key=lambda c: c["seed"])
 
 
 def _average(chosen: list[dict], variant: str) -> float | None:
-    values = _successes(chosen, variant)
+    values = [c["success"] for c in _runs(chosen, variant)]
     return float(np.mean(values)) if values else None
 
 
 # The paper's claims per suite: (a, b, op, claim) reads "a op b".
 CLAIMS = {
     "metaworld": [("mate", "baseline", ">", "MATE beats the dense trajectory-guided baseline (+4.75 in the paper)"),
-                  ("switch_moe", "baseline", "<", "a plain Switch-MoE does worse than the baseline"),
-                  ("baseline", "bc", ">", "trajectory guidance beats plain BC")],
+                  ("switch", "baseline", "<", "a plain Switch-MoE does worse than the baseline"),
+                  ("switch_moe", "baseline", "<", "the old top-2 linear row (`switch_moe`) does worse than the baseline"),
+                  ("baseline", "bc", ">", "trajectory guidance beats plain BC"),
+                  ("mate", "act", ">", "MATE beats ACT"),
+                  ("mate", "diffusion", ">", "MATE beats Diffusion Policy")],
     "pingpong": [("mate", "baseline", ">", "MATE returns more serves than the dense baseline (85% vs 76% in the paper)")],
 }  # fmt: skip
+LEGACY_VARIANTS = {"switch_moe"}  # claims on them are listed only where their cells exist
 
 
 def _orderings(chosen: list[dict], suite: str) -> list[str]:
-    """The paper's claims, checked on our cells: held, did not hold, a tie, or not measured yet."""
-    lines = []
+    """The paper's claims on our cells, each judged on the paired difference a - b over the seeds both have."""
+    lines, tasks = [], _tasks(chosen)
     for a, b, op, text in CLAIMS[suite]:
-        runs_a, runs_b = _successes(chosen, a), _successes(chosen, b)
-        if not runs_a or not runs_b:
-            lines.append(f"- {text}: not measured yet ({a} or {b} missing).")
+        runs_a, runs_b = _runs(chosen, a), _runs(chosen, b)
+        seeds = sorted({c["seed"] for c in runs_a} & {c["seed"] for c in runs_b})
+        if not seeds:
+            if a not in LEGACY_VARIANTS:
+                lines.append(f"- {text}: not measured yet ({a} or {b} missing, or no seed in common).")
             continue
-        avg_a, avg_b = float(np.mean(runs_a)), float(np.mean(runs_b))
-        held = avg_a > avg_b if op == ">" else avg_a < avg_b
-        verdict = "tie" if avg_a == avg_b else "holds" if held else "does not hold"
-        line = f"- {text}: **{verdict}** here ({a} {avg_a:.1f} vs {b} {avg_b:.1f})"
-        spread = max(np.std(runs_a), np.std(runs_b))
-        if min(len(runs_a), len(runs_b)) < 2:
-            line += "; one seed: no seed spread to weigh the gap against"
-        elif avg_a != avg_b and abs(avg_a - avg_b) <= spread:  # one seed more could flip it
-            line += f", but the gap is within the seed spread (std up to {spread:.1f})"
-        lines.append(line + ".")
+        runs_a, runs_b = ([c for c in runs if c["seed"] in seeds] for runs in (runs_a, runs_b))
+        paired = stats.is_paired(runs_a + runs_b)
+        result = stats.compare(stats.success_array(runs_a, tasks), stats.success_array(runs_b, tasks),
+                                    op, paired=paired)  # fmt: skip
+        d = result.difference
+        how = "paired episodes" if paired else "episodes unpaired (old protocol)"
+        lines.append(f"- {text}: **{result.verdict}** ({a} - {b} = {d.mean:+.1f} points, 95% interval "
+                     f"[{d.low:+.1f}, {d.high:+.1f}]; {len(seeds)} seed(s) x {result.episodes} episodes per task, {how}).")  # fmt: skip
     return lines
 
 
@@ -104,11 +131,11 @@ def _routing(chosen: list[dict]) -> list[str]:
 
 
 def _budgets(cells: list[dict]) -> list[str]:
-    """Per suite run at several profiles: each variant's success at every budget, over the seeds it has at all
-    of them (a paired comparison: seed-to-seed spread is as large as the effects here)."""
+    """Per suite run at several profiles of one protocol: each variant's success at every budget, over the seeds
+    it has at all of them (a paired comparison: seed-to-seed spread is as large as the effects here)."""
     out = []
-    for suite in sorted({c["suite"] for c in cells}):
-        in_suite = [c for c in cells if c["suite"] == suite]
+    for suite, label in sorted({(c["suite"], protocol(c)) for c in cells}):
+        in_suite = [c for c in cells if c["suite"] == suite and protocol(c) == label]
         profiles = {c["profile"]["name"]: c["profile"]["policy_steps"] for c in in_suite}
         if len(profiles) < 2:
             continue
@@ -122,22 +149,84 @@ def _budgets(cells: list[dict]) -> list[str]:
                 rows.append(f"| {variant} | " + " | ".join(means) + f" | {', '.join(map(str, seeds))} |")
         if rows:
             header = " | ".join(f"`{name}` ({profiles[name]} policy steps)" for name in names)
-            out += [f"## {suite}: the same variants and seeds at each training budget", "",
+            out += [f"## {suite}: the same variants and seeds at each training budget ({label})", "",
+                    "Mean ± std over the seeds.", "",
                     f"| variant | {header} | seeds |", "|---|" + "---|" * (len(names) + 1), *rows, ""]  # fmt: skip
     return out
 
 
-def render_report(cells: list[dict], figures_dir: Path | None = None) -> str:
+def _mean_std(values: list[float]) -> str:
+    return f"{np.mean(values):.1f} ± {np.std(values):.1f}" if len(values) > 1 else f"{values[0]:.1f}"
+
+
+def load_curve_points(cells_dir: str | Path) -> list[dict]:
+    """The learning-curve points of :meth:`bench.grid.Grid.run_curve` (``<cells>/curves/*.json``)."""
+    return [json.loads(p.read_text()) for p in sorted((Path(cells_dir) / "curves").glob("*.json"))]
+
+
+def _curves(points: list[dict]) -> list[str]:
+    """Validation success against training minutes, one table per (suite, profile)."""
+    out = []
+    for suite, profile in sorted({(p["suite"], p["profile"]) for p in points}):
+        chosen = [p for p in points if p["suite"] == suite and p["profile"] == profile]
+        steps = sorted({p["policy_steps"] for p in chosen})
+        out += [f"## {suite}: learning curves (profile `{profile}`, validation seeds)", "",
+                "Success in % on the validation seeds at each policy-step budget (training minutes, trajectory model "
+                "included, in brackets).", "",
+                "| variant, seed | " + " | ".join(map(str, steps)) + " |", "|---|" + "---|" * len(steps)]  # fmt: skip
+        for variant, seed in sorted({(p["variant"], p["seed"]) for p in chosen}):
+            at = {p["policy_steps"]: p for p in chosen if p["variant"] == variant and p["seed"] == seed}
+            cells = [f"{at[s]['success']:.1f} ({at[s]['train_minutes']:.0f} min)" if s in at else "" for s in steps]
+            out.append(f"| {variant}, {seed} | " + " | ".join(cells) + " |")
+        out.append("")
+    return out
+
+
+def _presets_cost() -> list[str]:
+    out = ["## Parameters and active FLOPs per FFN layer of each Table 2 row", "",
+           "Counted from the layers the presets build (`python -m bench.moe_cost --dim D --ffn_hidden_dim H`): "
+           "multiply-adds of the matrix products one token goes through, the k chosen experts of each sub-token "
+           "included; the experts are sized (`dense_flops_ratio = 4`) to match the dense FFN.", ""]  # fmt: skip
+    for dim, hidden in COST_WIDTHS:
+        out += [*cost_table(dim, hidden), ""]
+    return out
+
+
+def _power(cells: list[dict]) -> list[str]:
+    metaworld = [c for c in cells if c["suite"] == "metaworld"]
+    try:
+        spread = stats.spread_from_cells(metaworld)
+    except ValueError:
+        return []
+    tasks = len(_tasks(metaworld))
+    needed = stats.seeds_needed(spread, 5.0, 50, tasks)
+    return ["## Power: how many seeds x episodes resolve a 5-point gap", "",
+            f"From the MetaWorld cells here (`python -m bench.stats --cells benchmarks/cells`): the 5-task "
+            f"average varies by {100 * spread.seed_sd:.1f} points (sd) between training seeds once episode noise is "
+            f"removed, and an episode's success has variance p(1-p) = {spread.episode_var:.3f} (pooled over "
+            f"{spread.groups} variant groups). The smallest gap a paired comparison of two variants resolves with "
+            "80% power at 95% (no credit taken for the pairing of episodes):", "",
+            *stats.power_table(spread, tasks), "",
+            f"At 50 episodes per task a 5-point gap needs {needed} training seeds: beyond 50 episodes the seed "
+            "variance dominates, so more seeds, not more episodes, is what resolves it.", ""]  # fmt: skip
+
+
+def render_report(cells: list[dict], figures_dir: Path | None = None, expert: dict | None = None,
+                  curve_points: list[dict] | None = None) -> str:  # fmt: skip
+    """RESULTS.md from the cells; ``expert``: the row of ``scripts/eval_mw_expert.py``; ``curve_points``:
+    :func:`load_curve_points`."""
     out = ["# Few-demo benchmark results", "",
-           "Success rates in % (mean ± std over seeds) from `scripts/benchmark_fewdemo.py`; the paper's LIBERO averages "
-           "are shown beside ours for orientation only (different benchmark, compute and protocol).", ""]  # fmt: skip
+           "Success rates in % from `scripts/benchmark_fewdemo.py`: the mean over training seeds and, in brackets, its "
+           "95% interval from a hierarchical bootstrap (resample the training seeds, then the episodes within each "
+           "seed and task; `bench/stats.py`). The paper's LIBERO averages are shown beside ours for orientation "
+           "only (different benchmark, compute and protocol).", ""]  # fmt: skip
     if not cells:
         return "\n".join([*out, "No finished cells yet.", ""])
-    for suite, profile in sorted({(c["suite"], c["profile"]["name"]) for c in cells}):
-        chosen = [c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile]
+    for suite, profile, label in sorted({(c["suite"], c["profile"]["name"], protocol(c)) for c in cells}):
+        chosen = [c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile and protocol(c) == label]
         example = chosen[0]
         episodes = example["eval_episodes_per_task"]
-        out += [f"## {suite}, profile `{profile}`", "",
+        out += [f"## {suite}, profile `{profile}` ({label})", "",
                 f"Profile: {json.dumps({k: v for k, v in example['profile'].items() if not k.endswith('flags')})}", "",
                 f"Each seed's per-task rate is over {episodes} episodes: one episode moves it by {100 / episodes:g} points.", ""]  # fmt: skip
         if suite == "pingpong":
@@ -148,9 +237,13 @@ def render_report(cells: list[dict], figures_dir: Path | None = None) -> str:
                     for v, r in rates.items() if r is not None]  # fmt: skip
             out.append("")
         else:
-            out += ["### Table 1 layout: methods", "", *_table(chosen, TABLE1_ROWS, PAPER_TABLE1), "",
+            row = expert if expert and expert["episode_length"] == example["profile"]["episode_length"] else None
+            out += ["### Table 1 layout: methods", "", *_table(chosen, TABLE1_ROWS, PAPER_TABLE1, row), "",
                     "### Table 2 layout: routing designs", "", *_table(chosen, TABLE2_ROWS, PAPER_TABLE2), ""]  # fmt: skip
-        out += ["### The paper's orderings on this suite", "", *_orderings(chosen, suite), ""]
+        out += ["### The paper's orderings on this suite", "",
+                "Each judged on the difference a - b of the task averages over the seeds both rows have: **holds** / "
+                "**reversed** when its 95% interval excludes 0, **not resolved** when it contains 0.", "",
+                *_orderings(chosen, suite), ""]  # fmt: skip
         routing = _routing(chosen)
         if routing:
             out += ["### Expert balance of the trajectory models (end of training)", "", *routing, ""]
@@ -158,6 +251,18 @@ def render_report(cells: list[dict], figures_dir: Path | None = None) -> str:
         out += ["### Machine and commands", "", f"- machine: `{json.dumps(example['machine'])}`",
                 *[f"- command: `{command}`" for command in commands], ""]  # fmt: skip
     out += _budgets(cells)
+    out += _curves(curve_points or [])
+    if expert is not None:
+        seeds = expert["eval_seeds"]
+        out += ["## Scripted experts on the evaluation seeds", "",
+                f"`python scripts/eval_mw_expert.py`: MetaWorld's scripted expert of each task, action noise "
+                f"{expert['action_noise']:g}, on the env seeds {seeds['start']}-{seeds['start'] + seeds['count'] - 1} "
+                f"at episode_length {expert['episode_length']}.", "",
+                "| task | success % | steps to success: median | max | seconds |", "|---|---|---|---|---|",
+                *[f"| {t} | {r['success_rate']:.0f} | {r['steps_median']} | {r['steps_max']} | {r['seconds']:.1f} |"
+                  for t, r in expert["per_task"].items()], ""]  # fmt: skip
+    out += _presets_cost()
+    out += _power(cells)
     if figures_dir is not None:
         present = {name: caption for name, caption in FIGURES.items() if (figures_dir / name).is_file()}
         for gif in sorted(figures_dir.glob("tracks_*.gif")):  # scripts/render_policy_tracks.py

@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
-# The `cpu` and `cpu_long` grids of benchmarks/RESULTS.md on a 2-core machine: two grid processes side by
-# side, one torch thread each (more cells per hour than one process with two threads). Each rerun skips
-# finished cells and reuses finished stages, so run it again to fill the remaining seeds.
-# Logs: outputs/benchmark/grid_{a,b,long_a,long_b}.log
+# The `cpu_paired` grid of benchmarks/RESULTS.md on a 2-core machine: two grid processes side by side, one
+# torch thread each (more cells per hour than one process with two threads). Each rerun skips finished cells
+# and reuses finished stages, so run it again to fill the remaining seeds. The old `cpu` / `cpu_long` cells
+# (5 episodes, unmatched presets) stay in benchmarks/cells under their names.
+# Logs: outputs/benchmark/grid_{a,b,curves}.log
 set -euo pipefail
 cd "$(dirname "$0")/.."
-grid=(.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu --threads 1)
+grid=(.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu_paired --threads 1)
 mkdir -p outputs/benchmark
 
 (   # A: records the MetaWorld suite first
-    "${grid[@]}" --suite metaworld --variants bc baseline switch_moe --seeds 0
-    "${grid[@]}" --suite metaworld --variants mm_moe --track_models_only   # Fig. 4: routing without T/N
-    "${grid[@]}" --suite metaworld --variants bc baseline switch_moe --seeds 1 2
+    "${grid[@]}" --suite metaworld --variants bc baseline switch --seeds 0
+    # Fig. 4: routing without T/N, and every T/N pair without the balance loss
+    "${grid[@]}" --suite metaworld --variants mm_moe cosine_moe_noaux cosine_moe_tn_noaux mm_moe_noaux mate_noaux \
+        --track_models_only
+    "${grid[@]}" --suite metaworld --variants bc baseline switch --seeds 1 2
 ) >outputs/benchmark/grid_a.log 2>&1 &
 
 (   # B: records ping-pong meanwhile, then joins the MetaWorld suite once A has recorded it
@@ -23,13 +26,8 @@ mkdir -p outputs/benchmark
 
 wait
 
-# cpu_long: stage 2 trained 4x longer on the same recordings and trajectory models
-long=(.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu_long --threads 1)
-(   "${long[@]}" --suite metaworld --variants mate --seeds 0
-    "${long[@]}" --suite pingpong --variants baseline mate --seeds 0
-    "${long[@]}" --suite metaworld --variants mate --seeds 1 2
-) >outputs/benchmark/grid_long_a.log 2>&1 &
-"${long[@]}" --suite metaworld --variants bc baseline --seeds 0 1 2 >outputs/benchmark/grid_long_b.log 2>&1 &
-
-wait
+# learning curves (one seed, validation seeds): where do the cpu profiles' budgets flatten?
+.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu_curves --threads 2 --curves --suite metaworld \
+    --variants bc baseline mate act diffusion --seeds 0 >outputs/benchmark/grid_curves.log 2>&1
+.venv/bin/python scripts/eval_mw_expert.py --profile cpu_paired
 .venv/bin/python scripts/report_benchmark.py

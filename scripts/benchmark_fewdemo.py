@@ -1,13 +1,16 @@
 """Resumable few-demo benchmark grid: cells (suite, variant, seed), one JSON each.
 
-    python scripts/benchmark_fewdemo.py --profile cpu --suite metaworld \
-        --variants bc baseline switch_moe mate act diffusion --seeds 0 1 2
+    python scripts/benchmark_fewdemo.py --profile cpu_paired --suite metaworld \
+        --variants bc baseline switch mate act diffusion --seeds 0 1 2
+    python scripts/benchmark_fewdemo.py --profile cpu_curves --curves --variants bc baseline mate act diffusion --seeds 0
     python scripts/report_benchmark.py   # -> benchmarks/RESULTS.md
 
-Variants: bc (no tracks), baseline (dense trajectory model), switch_moe, cosine_moe, cosine_moe_tn,
-mm_moe, mate (the presets of configs/policy/), and LeRobot's act and diffusion trained on the same demos.
-Profiles: toy (seconds, for tests), cpu (a cell well under an hour on 2 cores), paper (ATM's sizes).
-A rerun skips finished cells and reuses finished stages, so the grid fills up over several runs.
+Variants: bc (no tracks), baseline (dense trajectory model), the Table 2 rows switch, linear_moe, cosine_moe,
+cosine_moe_tn, mm_moe, mate (the presets of configs/policy/; *_noaux: without the load-balancing loss), and
+LeRobot's act and diffusion trained on the same demos. Profiles: toy (seconds, for tests), demo, cpu_paired
+(50 paired evaluation episodes per task), cpu_paired_long, cpu_curves (learning curves on the validation
+seeds), paper (ATM's sizes). A rerun skips finished cells (and curve points) and reuses finished stages, so
+the grid fills up over several runs.
 """
 
 import argparse
@@ -27,9 +30,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--profile", choices=sorted(PROFILES), default="cpu")
+    parser.add_argument("--profile", choices=sorted(PROFILES), default="cpu_paired")
     parser.add_argument("--suite", nargs="+", default=["metaworld"])
-    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["bc", "baseline", "switch_moe", "mate"])
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["bc", "baseline", "switch", "mate"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--tracker", default="lk", help="track-label backend for the action-free videos (lk or sim)")
     parser.add_argument("--work", type=Path, default=REPO / "outputs" / "benchmark", help="data and training runs")
@@ -37,6 +40,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads per training/eval run; on 2 cores two grid processes with --threads 1 "
                              "finish more cells per hour than one with 2 threads (they share stages through locks)")
+    parser.add_argument("--curves", action="store_true",
+                        help="learning curves (a profile with curve_every > 0) instead of cells")
     parser.add_argument("--track_models_only", action="store_true",
                         help="train only the variants' trajectory models (their telemetry feeds the routing plots)")
     args = parser.parse_args()  # fmt: skip
@@ -51,7 +56,8 @@ def main() -> None:
     for seed in args.seeds:
         for suite in args.suite:
             for variant in args.variants:
-                grid.run_cell(suite, PROFILES[args.profile], variant, seed)
+                run = grid.run_curve if args.curves else grid.run_cell
+                run(suite, PROFILES[args.profile], variant, seed)
 
 
 if __name__ == "__main__":

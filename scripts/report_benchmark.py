@@ -1,15 +1,17 @@
 """Render the benchmark cells as benchmarks/RESULTS.md (Table 1 / Table 2 layouts, paper numbers beside).
 
     python scripts/report_benchmark.py [--cells benchmarks/cells] [--out benchmarks/RESULTS.md]
+        [--expert benchmarks/expert_metaworld.json]
 """
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 
-from bench.report import load_cells, render_report  # noqa: E402
+from bench.report import load_cells, load_curve_points, render_report  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -18,9 +20,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cells", type=Path, default=REPO / "benchmarks" / "cells")
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "RESULTS.md")
+    parser.add_argument("--expert", type=Path, default=REPO / "benchmarks" / "expert_metaworld.json",
+                        help="the expert row (scripts/eval_mw_expert.py); left out when the file is missing")
     args = parser.parse_args()
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(render_report(load_cells(args.cells), figures_dir=args.out.parent))
+    expert = json.loads(args.expert.read_text()) if args.expert.is_file() else None
+    report = render_report(load_cells(args.cells), figures_dir=args.out.parent, expert=expert,
+                           curve_points=load_curve_points(args.cells))
+    args.out.write_text(report)
     print(args.out)
 
 

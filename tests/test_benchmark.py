@@ -14,7 +14,7 @@ import pytest
 import torch
 from test_mate_track import tiny_config
 
-from bench.grid import PROFILES, Grid, Suite
+from bench.grid import EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, Grid, Suite
 from bench.report import load_cells, render_report
 from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from lerobot_mate.moe import MoEConfig
@@ -33,6 +33,13 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     assert saved == cell
     assert set(saved["per_task_success"]) == {"reach-v3"} and 0 <= saved["success"] <= 100
     assert saved["routing"]["route_load"] > 0 and saved["train_seconds"]["track_model"] > 0
+    # per episode, on the shared evaluation seeds: success, and steps to success (None: never) within the horizon
+    episode = saved["per_episode"]["reach-v3"]
+    assert episode["seeds"] == [EVAL_SEED_START] and episode["success"][0] in (0, 1)
+    assert 100 * episode["success"][0] == saved["per_task_success"]["reach-v3"]
+    steps = episode["steps_to_success"][0]
+    assert (steps is None) == (episode["success"][0] == 0) and (steps is None or 1 <= steps <= 10)
+    assert saved["track_moe"]["router"] == "cosine" and saved["eval_seeds"] == {"start": EVAL_SEED_START, "count": 1}
 
     stamp = path.stat().st_mtime_ns
     messages.clear()
@@ -40,7 +47,17 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     assert path.stat().st_mtime_ns == stamp and any("skipped" in m for m in messages)
 
     report = render_report(load_cells(tmp_path / "cells"))
-    assert "Table 2 layout" in report and "| mate |" in report and "59.67" in report
+    assert "Table 2 layout" in report and "| mate |" in report and "59.67" in report and "paired protocol" in report
+
+    # a toy learning curve on the same recordings: a checkpoint per step, each on the validation seeds, resumable
+    curve = replace(PROFILES["toy"], name="toy_curve", stage1_from="toy", curve_every=1, validation_episodes=2)
+    points = grid.run_curve("metaworld", curve, "bc", seed=0)
+    assert [p["policy_steps"] for p in points] == [1, 2]
+    assert points[0]["per_episode"]["reach-v3"]["seeds"] == [VALIDATION_SEED_START, VALIDATION_SEED_START + 1]
+    assert 0 < points[0]["policy_minutes"] < points[1]["policy_minutes"]
+    point_file = grid.curve_point_path("metaworld", "toy_curve", "bc", 0, 2)
+    stamp = point_file.stat().st_mtime_ns
+    assert grid.run_curve("metaworld", curve, "bc", seed=0) == points and point_file.stat().st_mtime_ns == stamp
 
     # the cell's policy, rolled out with its predicted tracks drawn: one video per camera and episode
     policy = tmp_path / "work" / "metaworld_toy" / "cells" / "mate_seed0" / "train" / "checkpoints" / "last"
@@ -79,9 +96,9 @@ def test_grids_side_by_side_record_a_suite_once(tmp_path):
 
 
 def test_longer_profile_reuses_the_stage1_of_its_source_profile(tmp_path):
-    """cpu_long trains stage 2 longer on cpu's recordings and trajectory models instead of making its own."""
-    cpu, cpu_long = PROFILES["cpu"], PROFILES["cpu_long"]
-    assert cpu_long.stage1_name == "cpu" and cpu_long.policy_steps > cpu.policy_steps
+    """cpu_paired_long trains stage 2 longer on cpu_paired's recordings and trajectory models, not its own."""
+    cpu, cpu_long = PROFILES["cpu_paired"], PROFILES["cpu_paired_long"]
+    assert cpu_long.stage1_name == "cpu_paired" and cpu_long.policy_steps > cpu.policy_steps
     recorded = []
     suite = fake_suite(recorded)
     grid = Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None)
@@ -102,16 +119,20 @@ def cell(variant: str, seed: int, success: float, profile: str = "cpu", policy_s
     }  # fmt: skip
 
 
-def test_report_says_when_an_ordering_is_within_the_seed_spread():
-    def report(mate: tuple[float, float], baseline: tuple[float, float]) -> str:
+def test_report_judges_old_protocol_cells_on_their_rates_and_labels_them():
+    """Cells with per-task rates only still load: their episodes are rebuilt from the rates, drawn unpaired."""
+
+    def report(mate: tuple[float, ...], baseline: tuple[float, ...]) -> str:
         return render_report([*(cell("mate", s, v) for s, v in enumerate(mate)),
                               *(cell("baseline", s, v) for s, v in enumerate(baseline))])  # fmt: skip
 
-    close = report(mate=(8.0, 16.0), baseline=(4.0, 12.0))
-    assert ("**holds** here (mate 12.0 vs baseline 8.0), but the gap is within the seed spread "
-            "(std up to 4.0).") in close  # fmt: skip
-    assert "**holds** here (mate 31.0 vs baseline 1.0)." in report(mate=(30.0, 32.0), baseline=(0.0, 2.0))
-    assert "(mate 30.0 vs baseline 1.0); one seed: no seed spread" in report(mate=(30.0,), baseline=(0.0, 2.0))
+    close = report(mate=(20.0, 40.0), baseline=(0.0, 20.0))
+    assert "profile `cpu` (old protocol" in close and "unmatched presets" in close
+    assert "**not resolved** (mate - baseline = +20.0 points, 95% interval [" in close
+    assert "2 seed(s) x 5 episodes per task, episodes unpaired (old protocol))" in close
+    assert "**holds** (mate - baseline = +100.0 points, 95% interval [+100.0, +100.0]" in report(
+        mate=(100.0, 100.0), baseline=(0.0, 0.0))
+    assert "1 seed(s) x 5 episodes" in report(mate=(100.0,), baseline=(0.0, 0.0))
 
 
 def test_report_compares_budgets_over_the_seeds_run_at_each():

@@ -13,7 +13,7 @@ are expanded into that many successes and failures per task and their episodes a
 (unpaired). The verdict on a claim "a > b" (or "a < b") is "holds" when the interval of a - b lies on the
 claimed side of 0, "reversed" when it lies on the other side, "not resolved" when it contains 0.
 
-    python -m bench.statistics --cells benchmarks/cells   # the power note of RESULTS.md
+    python -m bench.stats --cells benchmarks/cells   # the power note of RESULTS.md
 """
 
 import argparse

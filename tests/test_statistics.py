@@ -1,0 +1,105 @@
+"""bench/stats.py: hierarchical-bootstrap intervals, paired verdicts with known answers, and the power estimate."""
+
+import re
+
+import numpy as np
+import pytest
+
+from bench import stats
+from bench.report import render_report
+
+TASKS = ["button-press-v3", "drawer-open-v3"]
+
+
+def bernoulli(p: float, shape=(3, 2, 50), seed=0) -> np.ndarray:
+    return (np.random.default_rng(seed).random(shape) < p).astype(float)
+
+
+def test_a_difference_too_large_to_miss_holds_and_its_mirror_is_reversed():
+    ones, zeros = np.ones((3, 2, 50)), np.zeros((3, 2, 50))
+    result = stats.compare(ones, zeros, ">", paired=True)
+    assert result.verdict == "holds" and (result.difference.low, result.difference.high) == (100.0, 100.0)
+    assert stats.compare(ones, zeros, "<", paired=True).verdict == "reversed"
+    assert stats.compare(bernoulli(0.2), bernoulli(0.8, seed=1), ">", paired=True).verdict == "reversed"
+
+
+def test_an_identical_pair_is_not_resolved_with_a_zero_width_paired_interval():
+    x = bernoulli(0.5)
+    result = stats.compare(x, x.copy(), ">", paired=True)
+    assert result.verdict == "not resolved"
+    assert (result.difference.mean, result.difference.low, result.difference.high) == (0.0, 0.0, 0.0)
+    unpaired = stats.compare(x, x.copy(), ">", paired=False)  # the same data with its pairing ignored
+    assert unpaired.verdict == "not resolved" and unpaired.difference.low < -3 and unpaired.difference.high > 3
+
+
+def test_pairing_resolves_a_gap_that_the_same_episodes_unpaired_cannot():
+    """Both variants solve the easy placements; a solves 3 more of 50 per task: a 6-point gap on every seed."""
+    a, b = np.zeros((3, 2, 50)), np.zeros((3, 2, 50))
+    a[:, :, :28], b[:, :, :25] = 1, 1
+    paired, unpaired = (stats.compare(a, b, ">", paired=p) for p in (True, False))
+    assert paired.difference.mean == pytest.approx(6.0)
+    assert paired.verdict == "holds" and unpaired.verdict == "not resolved"
+
+
+def test_the_interval_widens_with_seed_variance_not_only_episode_variance():
+    """Same overall rate (50 %), once spread evenly over seeds and once all in one seed of two."""
+    even = bernoulli(0.5, shape=(2, 2, 50))
+    split = np.stack([np.ones((2, 50)), np.zeros((2, 50))])
+    _, even_avg = stats.estimate(even)
+    _, split_avg = stats.estimate(split)
+    assert split_avg.mean == 50.0 and split_avg.low == 0.0 and split_avg.high == 100.0
+    assert even_avg.high - even_avg.low < 25
+
+
+def test_old_cells_expand_their_rates_into_episodes_and_bad_shapes_name_the_variant():
+    old = {"variant": "mate", "per_task_success": {"reach-v3": 40.0}, "eval_episodes_per_task": 5}
+    assert stats.episode_successes(old, "reach-v3").tolist() == [1, 1, 0, 0, 0]
+    other = {**old, "eval_episodes_per_task": 10}
+    with pytest.raises(ValueError, match="'mate'.*episodes per task"):
+        stats.success_array([old, other], ["reach-v3"])
+
+
+def test_detectable_gap_shrinks_with_seeds_and_episodes_and_seeds_needed_agrees():
+    spread = stats.Spread(seed_sd=0.05, episode_var=0.25, groups=1)
+    gaps = [stats.detectable_gap(spread, s, 50, 5) for s in (3, 10, 30)]
+    assert gaps[0] > gaps[1] > gaps[2]
+    assert stats.detectable_gap(spread, 3, 100, 5) < stats.detectable_gap(spread, 3, 20, 5)
+    needed = stats.seeds_needed(spread, 5.0, 50, 5)
+    assert stats.detectable_gap(spread, needed, 50, 5) <= 5.0 < stats.detectable_gap(spread, needed - 1, 50, 5)
+    # no seed spread: only the episode term, 2.80 * sqrt(2 * 0.25 / (seeds * tasks * episodes))
+    assert stats.detectable_gap(stats.Spread(0.0, 0.25, 1), 1, 50, 5) == pytest.approx(100 * 2.8016 * 0.04472, rel=1e-3)
+
+
+def test_spread_from_cells_removes_the_episode_noise():
+    """Cells whose seeds differ only by binomial noise around one rate have (almost) no seed spread."""
+    rng = np.random.default_rng(0)
+    cells = [paired_cell("bc", seed, rng.random((2, 200)) < 0.5) for seed in range(4)]
+    spread = stats.spread_from_cells(cells)
+    assert spread.seed_sd < 0.03 and spread.episode_var == pytest.approx(0.25, abs=0.01)
+
+
+def paired_cell(variant: str, seed: int, success: np.ndarray) -> dict:
+    """A cell of the paired protocol: ``success`` (tasks, episodes) on the shared evaluation seeds."""
+    per_episode = {t: {"success": [int(s) for s in row], "steps_to_success": [None] * len(row),
+                       "seeds": list(range(1000, 1000 + len(row)))} for t, row in zip(TASKS, success)}  # fmt: skip
+    per_task = {t: 100 * float(np.mean(r["success"])) for t, r in per_episode.items()}
+    return {"suite": "metaworld", "profile": {"name": "cpu_paired", "policy_steps": 400, "episode_length": 150},
+            "variant": variant, "seed": seed, "per_task_success": per_task, "success": float(np.mean(list(per_task.values()))),
+            "per_episode": per_episode, "eval_seeds": {"start": 1000, "count": success.shape[1]},
+            "eval_episodes_per_task": success.shape[1], "train_seconds": {"track_model": 60.0, "policy": 60.0},
+            "routing": {}, "machine": {}, "command": "grid"}  # fmt: skip
+
+
+def test_report_prints_paired_verdicts_with_intervals_from_per_episode_cells():
+    easy = np.zeros((2, 50), dtype=bool)
+    easy[:, :30] = True
+    mate = [paired_cell("mate", s, np.ones((2, 50), dtype=bool)) for s in range(3)]
+    baseline = [paired_cell("baseline", s, easy) for s in range(3)]
+    bc = [paired_cell("bc", s, easy) for s in range(3)]
+    report = render_report(mate + baseline + bc)
+    assert "paired protocol" in report and "old protocol" not in report
+    assert re.search(r"MATE beats the dense trajectory-guided baseline \(\+4\.75 in the paper\): \*\*holds\*\* "
+                     r"\(mate - baseline = \+40\.0 points, 95% interval \[\+[23]\d\.\d, \+[45]\d\.\d\]; 3 seed\(s\) x 50 "
+                     r"episodes per task, paired episodes\)\.", report)
+    assert "trajectory guidance beats plain BC: **not resolved** (baseline - bc = +0.0 points" in report
+    assert "| mate | 100.0 [100.0, 100.0] | 100.0 [100.0, 100.0] | 100.0 [100.0, 100.0] |" in report
