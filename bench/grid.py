@@ -387,6 +387,8 @@ class Grid:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # progress lines as they happen, not per 8 KiB block
         if self.threads:
             env["OMP_NUM_THREADS"] = str(self.threads)
+            # Mesa's software renderer (EGL without a GPU) starts a thread per core otherwise
+            env["LP_NUM_THREADS"] = str(self.threads)
         return env
 
     def _run(self, cmd: list[str], log_file: Path) -> None:

@@ -95,3 +95,35 @@ def test_bad_arguments_name_the_field():
         MWSuiteEnv("push-v2")
     with pytest.raises(ValueError, match="cameras"):
         MWSuiteEnv("push-v3", cameras=("top",))
+
+
+def test_a_vector_env_seeded_as_lerobot_eval_does_meets_the_single_env_placements():
+    """The paired protocol's premise: episode i of ``lerobot-eval --seed s`` (any ``--eval.batch_size``) starts
+    where a lone env reset with seed s + i starts, which is where the expert row is measured."""
+    from lerobot.envs.factory import make_env
+
+    config = MWSuiteEnvConfig(task="button-press-v3", image_size=16, episode_length=10)
+    vector = make_env(config, n_envs=3)["mwsuite"][0]
+    try:
+        vector.reset(seed=[1000, 1001, 1002])  # lerobot_eval.eval_policy: seeds start + b * n_envs + i
+        batched = [np.asarray(state) for state in vector.call("metaworld_obs")]
+    finally:
+        vector.close()
+    lone = MWSuiteEnv(task="button-press-v3", image_size=16, episode_length=10, n_ground_truth_points=0)
+    try:
+        for i, state in enumerate(batched):
+            lone.reset(seed=1000 + i)
+            np.testing.assert_array_equal(lone.metaworld_obs, state)
+    finally:
+        lone.close()
+    assert not np.array_equal(batched[0], batched[1])
+
+
+def test_expert_row_records_success_and_steps_per_seed():
+    from bench.expert import evaluate_mw_expert
+
+    result = evaluate_mw_expert("button-press-v3", [1000, 1001], episode_length=150)
+    assert result["seeds"] == [1000, 1001] and result["success"] == [1, 1]
+    assert all(1 <= steps <= 150 for steps in result["steps_to_success"])
+    short = evaluate_mw_expert("button-press-v3", [1000], episode_length=min(result["steps_to_success"]) - 1)
+    assert short["success"] == [0] and short["steps_to_success"] == [None]
