@@ -127,6 +127,7 @@ PROFILES = {
     "cpu_curves": replace(CPU, name="cpu_curves", policy_steps=3200, curve_every=400, stage1_from="cpu_paired"),
     "paper": Profile(
         name="paper", n_demos=10, n_videos=50, image_size=128, episode_length=500, eval_episodes=20,
+        eval_batch_size=EVAL_BATCH_SIZE,
         track_steps=100_000, policy_steps=50_000, batch_size=128,
     ),
 }  # fmt: skip

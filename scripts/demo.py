@@ -6,7 +6,7 @@ For each variant it records the suite with MetaWorld's scripted experts (demos +
 labels the videos with point tracks (OpenCV Lucas-Kanade), trains the trajectory model with
 ``lerobot-train --policy.type=mate_track``, trains the policy with ``lerobot-train --policy.type=mate``
 and evaluates each task with ``lerobot-eval``; then it prints a results table. It is the benchmark grid's
-``demo`` profile (``lerobot_mate/benchmark.py``): everything offline through LeRobot's CLIs, and a
+``demo`` profile (``bench/grid.py``): everything offline through LeRobot's CLIs, and a
 rerun reuses what finished, so an interrupted demo continues where it stopped.
 """
 
