@@ -43,7 +43,7 @@ class Profile:
     """Sizes of one benchmark scale: ``toy`` (tests), ``demo`` (``make demo``), ``cpu_paired`` (the CPU
     benchmark: 50 paired evaluation episodes per task), ``cpu_paired_long`` (4x the policy steps),
     ``cpu_curves`` (learning curves on the validation seeds), ``paper`` (ATM's sizes and protocol: 20
-    episodes per task). Timings of each: ``benchmarks/TIMINGS.md``.
+    episodes per task). Timings of each: ``benchmarks/MEASUREMENTS.md``.
 
     ``eval_batch_size`` episodes run side by side in one vector env (LeRobot's batched evaluation);
     ``curve_every`` > 0 saves a checkpoint every that many policy steps and :meth:`Grid.run_curve`

@@ -71,7 +71,7 @@ every sub-token, in two GEMMs over the concatenated experts with the gates of th
 the same output to float rounding, without the sort, gathers and scatters that dominate a small batch's
 latency. It does so when that costs no more FLOPs than the dense FFN would (``E * hidden <= 4 * dim``)
 and the (S, E * hidden) activations stay within ``ALL_EXPERTS_MAX_ELEMENTS``, beyond which they no longer
-stay in a CPU's cache (timings: ``benchmarks/TIMINGS.md``). ``last_routing`` is telemetry,
+stay in a CPU's cache (timings: ``benchmarks/MEASUREMENTS.md``). ``last_routing`` is telemetry,
 detached, except ``aux_loss``; ``expert_index`` (B, L, h, k) is enough to count which experts any labelling
 of the tokens (e.g. by modality) goes to.
 """
