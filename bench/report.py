@@ -61,7 +61,7 @@ def _table(chosen: list[dict], rows, paper: dict[str, float], expert: dict | Non
         per_task = [f"{expert['per_task'][t]['success_rate']:.0f} (median {expert['per_task'][t]['steps_median']:g} steps)"
                     if expert["per_task"][t]["steps_median"] is not None else "0" for t in tasks]  # fmt: skip
         average = np.mean([expert["per_task"][t]["success_rate"] for t in tasks])
-        lines.append(f"| scripted expert | " + " | ".join(per_task) + f" | {average:.1f} | - | - | |")
+        lines.append("| scripted expert | " + " | ".join(per_task) + f" | {average:.1f} | - | - | |")
     for variant in rows:
         runs = _runs(chosen, variant)
         if not runs:

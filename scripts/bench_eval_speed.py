@@ -16,10 +16,6 @@ from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-
 from bench.grid import EVAL_SEED_START, PROFILES, VARIANTS, Grid, _suites, machine  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

@@ -14,15 +14,10 @@ the grid fills up over several runs.
 """
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-
 from bench.grid import PROFILES, VARIANTS, Grid  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

@@ -11,15 +11,10 @@ rerun reuses what finished, so an interrupted demo continues where it stopped.
 """
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-
 from bench.grid import PROFILES, VARIANTS, Grid  # noqa: E402
 from bench.report import render_report  # noqa: E402
 
