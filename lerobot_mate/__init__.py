@@ -7,7 +7,7 @@ call once the plugin is installed, so registration imports no simulator, MetaWor
 SDK: those load when an env or robot is made.
 """
 
-from lerobot_mate import video_decoding_fallback  # noqa: F401, I001  (first: patches LeRobot's video decoding before any use)
+from lerobot_mate import video_decoding  # noqa: F401, I001  (first: patches LeRobot's video decoding before any use)
 from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig  # noqa: F401
 from lerobot_mate.policies.mate_track.processor_mate_track import make_mate_track_pre_post_processors  # noqa: F401
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig  # noqa: F401

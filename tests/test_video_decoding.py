@@ -7,7 +7,7 @@ from lerobot.datasets import video_utils
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from bench.synthetic import make_synthetic_track_dataset
-from lerobot_mate import video_decoding_fallback
+from lerobot_mate import video_decoding
 
 
 def test_default_backend_decodes_with_pyav_when_torchcodec_cannot_load(tmp_path, monkeypatch):
@@ -17,10 +17,10 @@ def test_default_backend_decodes_with_pyav_when_torchcodec_cannot_load(tmp_path,
     # What a machine without FFmpeg's shared libraries looks like: torchcodec's decoders do not import.
     monkeypatch.setitem(sys.modules, "torchcodec.decoders", None)
     monkeypatch.setattr(video_utils, "_default_decoder_cache", video_utils.VideoDecoderCache())
-    video_decoding_fallback.torchcodec_loads.cache_clear()
+    video_decoding.torchcodec_loads.cache_clear()
     try:
         dataset = LeRobotDataset("local/synthetic_tracks", root=tmp_path / "d")  # LeRobot's default backend
-        assert dataset.video_backend == "torchcodec" and not video_decoding_fallback.torchcodec_loads()
+        assert dataset.video_backend == "torchcodec" and not video_decoding.torchcodec_loads()
         torch.testing.assert_close(dataset[3]["observation.images.front"], reference["observation.images.front"])
     finally:
-        video_decoding_fallback.torchcodec_loads.cache_clear()
+        video_decoding.torchcodec_loads.cache_clear()
