@@ -8,6 +8,7 @@ SDK: those load when an env or robot is made.
 """
 
 from lerobot_mate import video_decoding  # noqa: F401, I001  (first: patches LeRobot's video decoding before any use)
+from lerobot_mate import dataset_reads  # noqa: F401  (LeRobotDataset's window reads: one per sample)
 from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig  # noqa: F401
 from lerobot_mate.policies.mate_track.processor_mate_track import make_mate_track_pre_post_processors  # noqa: F401
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig  # noqa: F401

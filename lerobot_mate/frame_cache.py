@@ -102,7 +102,9 @@ def _decode_pyav(path: str, file_stat: tuple[int, int]) -> DecodedVideo:
 _DECODERS = {"torchcodec": _decode_torchcodec, "pyav": _decode_pyav}
 
 
-def frames_at(video: DecodedVideo, timestamps: list[float], tolerance_s: float, backend: str, video_path) -> torch.Tensor | None:
+def frames_at(
+    video: DecodedVideo, timestamps: list[float], tolerance_s: float, backend: str, video_path
+) -> torch.Tensor | None:
     """The frames LeRobot's ``backend`` returns for ``timestamps`` (float32 (T, 3, H, W) in [0, 1]), picked
     from ``video``; None where that backend would not reach a frame (LeRobot's decoder then says why).
 
@@ -191,7 +193,9 @@ class FrameCache:
                 return None
             video = _DECODERS[backend](path, file_stat)
         except Exception as error:  # noqa: BLE001  (LeRobot's own decoder then raises what is wrong with the file)
-            logging.warning("Frame cache: cannot decode %s whole with %s (%s); decoding it per sample.", path, backend, error)
+            logging.warning(
+                "Frame cache: cannot decode %s whole with %s (%s); decoding it per sample.", path, backend, error
+            )
             return None
         if video.frames.numel() > room:  # the header undercounted the frames
             return None

@@ -35,7 +35,9 @@ def torchcodec_loads() -> bool:
     return True
 
 
-def decode_video_frames_torchcodec(video_path, timestamps, tolerance_s, log_loaded_timestamps=False, decoder_cache=None):
+def decode_video_frames_torchcodec(
+    video_path, timestamps, tolerance_s, log_loaded_timestamps=False, decoder_cache=None
+):
     """``video_utils.decode_video_frames_torchcodec``, from the frame cache where it can, with PyAV where
     torchcodec cannot load."""
     if not torchcodec_loads():

@@ -2,16 +2,20 @@
 
 Each variant runs in its own process (so its peak memory is its own) on a synthetic two-camera dataset
 (``bench/synthetic.py``) through LeRobot's dataset, DataLoader and pre-processor, and reports frames/s
-of whole steps and of compute alone, the time waiting for the loader (video decoding; ``--num-workers 0``
-keeps it apart from compute), the trajectory model's share and the peak resident memory. With ``--rounds``
-> 1 the variants take turns and the medians of the step times over rounds are reported (each round's frames/s
-stays in the JSON). Prints a table, writes the JSON.
+of whole steps and of compute alone, the time waiting for the loader (window reads and video decoding;
+``--num-workers 0`` keeps it apart from compute), the trajectory model's share and the peak resident memory.
+With ``--rounds`` > 1 the variants take turns and the medians of the step times over rounds are reported
+(each round's frames/s stays in the JSON). ``--loading plugin lerobot`` also times each variant with
+LeRobot's own data loading (rows ``<variant>+lerobot_loading``: per-key window reads and per-sample video
+decoding, the plugin's ``dataset_reads`` and frame cache undone), in the same rounds. Prints a table,
+writes the JSON.
 
     .venv/bin/python scripts/bench_train.py --out benchmarks/bench_train.json
 """
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -31,12 +35,20 @@ def run_variant(args) -> None:
     import lerobot_mate  # noqa: F401
     from bench.latency import machine, measure_training, train_policy_config
 
+    if args.loading == ["lerobot"]:  # one variant: --loading names one way
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        from lerobot_mate import dataset_reads
+        from lerobot_mate.frame_cache import FRAME_CACHE_ENV
+
+        os.environ[FRAME_CACHE_ENV] = "0"
+        LeRobotDataset._query_hf_dataset = dataset_reads._lerobot_query_hf_dataset
     torch.set_num_threads(args.threads)
     track = Path(args.track_model) if args.track_model else None
     config = train_policy_config(args.policy, args.size, args.preset, track)
     result = measure_training(config, Path(args.dataset), args.batch_size, args.steps, args.warmup, args.num_workers,
                               args.video_backend)  # fmt: skip
-    print(json.dumps({**result, "machine": machine()}))
+    print(json.dumps({**result, "loading": args.loading[0], "machine": machine()}))
 
 
 def main() -> None:
@@ -50,6 +62,8 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=None, help=f"default per size: {DEFAULT_BATCH}")
     parser.add_argument("--num-workers", type=int, default=0)
     parser.add_argument("--video-backend", default=None, help="default: LeRobot's (torchcodec where it loads)")
+    parser.add_argument("--loading", nargs="+", default=["plugin"], choices=["plugin", "lerobot"],
+                        help="data loading as the installed plugin does it, and/or as LeRobot 0.4.4 alone does it")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
     parser.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "mate_bench_train")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/bench_train.json"))
@@ -71,13 +85,15 @@ def main() -> None:
             for preset in args.presets:
                 track = save_track_checkpoint(args.work_dir / f"track_{size}_{preset}", size, preset, dataset) \
                     if policy == "mate" else None  # fmt: skip
-                jobs.append((f"{policy}/{size}/{preset}", policy, size, preset, dataset, track))
+                for loading in args.loading:
+                    name = f"{policy}/{size}/{preset}" + ("+lerobot_loading" if loading == "lerobot" else "")
+                    jobs.append((name, policy, size, preset, dataset, track, loading))
     runs: dict[str, list[dict]] = {name: [] for name, *_ in jobs}
     for _ in range(args.rounds):
-        for name, policy, size, preset, dataset, track in jobs:
+        for name, policy, size, preset, dataset, track, loading in jobs:
             cmd = [sys.executable, __file__, f"--policy={policy}", f"--size={size}", f"--preset={preset}",
-                   f"--dataset={dataset}", f"--batch-size={args.batch_size or DEFAULT_BATCH[size]}",
-                   f"--steps={args.steps}", f"--warmup={args.warmup}", f"--num-workers={args.num_workers}",
+                   f"--loading={loading}", f"--dataset={dataset}",
+                   f"--batch-size={args.batch_size or DEFAULT_BATCH[size]}", f"--steps={args.steps}", f"--warmup={args.warmup}", f"--num-workers={args.num_workers}",
                    f"--threads={args.threads}", *([f"--track-model={track}"] if track else []),
                    *([f"--video-backend={args.video_backend}"] if args.video_backend else [])]  # fmt: skip
             done = subprocess.run(cmd, capture_output=True, text=True)
