@@ -93,8 +93,9 @@ def main() -> None:
         for name, policy, size, preset, dataset, track, loading in jobs:
             cmd = [sys.executable, __file__, f"--policy={policy}", f"--size={size}", f"--preset={preset}",
                    f"--loading={loading}", f"--dataset={dataset}",
-                   f"--batch-size={args.batch_size or DEFAULT_BATCH[size]}", f"--steps={args.steps}", f"--warmup={args.warmup}", f"--num-workers={args.num_workers}",
-                   f"--threads={args.threads}", *([f"--track-model={track}"] if track else []),
+                   f"--batch-size={args.batch_size or DEFAULT_BATCH[size]}", f"--steps={args.steps}",
+                   f"--warmup={args.warmup}", f"--num-workers={args.num_workers}", f"--threads={args.threads}",
+                   *([f"--track-model={track}"] if track else []),
                    *([f"--video-backend={args.video_backend}"] if args.video_backend else [])]  # fmt: skip
             done = subprocess.run(cmd, capture_output=True, text=True)
             if done.returncode != 0:
