@@ -1,10 +1,11 @@
 """Decoded video files held in memory, so that training reads frames instead of decoding them per sample.
 
 LeRobot 0.4.4 decodes the frames of every sample when it is drawn (``LeRobotDataset._query_videos`` calls
-``video_utils.decode_video_frames`` per sample, camera and window), which costs a seek and several decoded
-frames each time. Small datasets fit in memory many times over once decoded, so a video file is decoded
-whole on its first use and the frames of later queries are picked from memory by the same rules as
-LeRobot's backends (see ``frames_at``): the same timestamps give the same tensors.
+``video_utils.decode_video_frames`` per sample and camera): a seek and the frames from the key frame before
+(for a 64 px camera and a 2-step window on 2 cores, 0.4 ms a call with torchcodec, 1.3 ms with PyAV; more
+at higher resolution). Small datasets fit in memory once decoded, so a video file is decoded whole on its
+first use and the frames of later queries are picked from memory by the same rules as LeRobot's backends
+(see ``frames_at``): the same timestamps give the same tensors.
 
 The cache lives in each process (DataLoader workers fill their own; frames cached before a fork are
 shared copy-on-write) and is bounded by ``LEROBOT_MATE_FRAME_CACHE_MB`` per process (default
@@ -25,7 +26,9 @@ import torch
 from lerobot.datasets.video_utils import FrameTimestampError
 
 FRAME_CACHE_ENV = "LEROBOT_MATE_FRAME_CACHE_MB"
-DEFAULT_FRAME_CACHE_MB = 1024  # the 10-demo MetaWorld suite at 128 px needs under 1 GB; 4 workers hold 4 copies
+# MetaWorld's 10-demo suite (5 tasks x 10 demos x <= 150 steps x 2 cameras) decodes to 0.18 GB at 64 px and
+# 0.74 GB at 128 px; LeRobot's default of 4 DataLoader workers holds 4 copies.
+DEFAULT_FRAME_CACHE_MB = 1024
 CACHED_BACKENDS = ("torchcodec", "pyav")
 
 
