@@ -235,17 +235,15 @@ def test_nan_batch_and_wrong_policy_type_are_clear_errors(tmp_path):
         MATEPolicy.from_pretrained(tmp_path / "stage1")
 
 
-def test_lerobot_train_then_lerobot_eval_on_metaworld(tmp_path):
-    """Trains on a dataset shaped like LeRobot's MetaWorld env (one `observation.image`, 4-D state and
-    action) and evaluates the checkpoint with lerobot-eval on LeRobot's own `metaworld` env."""
-    pytest.importorskip("metaworld")
+def _train_on_lerobot_metaworld_layout(tmp_path: Path) -> Path:
+    """A 2-step `lerobot-train` checkpoint on a dataset shaped like LeRobot's MetaWorld env (one
+    `observation.image`, 4-D state and action)."""
     dataset_root = tmp_path / "data"
     make_synthetic_track_dataset(
         dataset_root, num_episodes=2, episode_length=10, image_size=32, cameras=("image",), state_dim=4, pool_size=40
     )
     track_dir = save_track_model(tmp_path / "track", ("image",))
     run = tmp_path / "run"
-    common = ["--env.type=metaworld", "--env.task=reach-v3", "--eval.n_episodes=1", "--eval.batch_size=1"]
     train = subprocess.run(
         [
             str(BIN / "lerobot-train"), "--policy.type=mate", "--policy.device=cpu", "--policy.push_to_hub=false",
@@ -256,7 +254,48 @@ def test_lerobot_train_then_lerobot_eval_on_metaworld(tmp_path):
         capture_output=True, text=True, timeout=900,
     )  # fmt: skip
     assert train.returncode == 0, train.stderr[-3000:]
-    checkpoint = run / "checkpoints" / "last" / "pretrained_model"
+    return run / "checkpoints" / "last" / "pretrained_model"
+
+
+def test_lerobot_train_then_rollout_in_lerobots_metaworld_env(tmp_path):
+    """The checkpoint acts in LeRobot's own `metaworld` env through exactly what `lerobot-eval` runs
+    (`make_env`, `make_policy(env_cfg=...)`, the saved processors, `rollout`), cut to 5 steps: a full
+    episode of that env is 500 steps at 480 px (the `slow` test below runs it through the CLI)."""
+    pytest.importorskip("metaworld")
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.envs.configs import MetaworldEnv
+    from lerobot.envs.factory import make_env, make_env_pre_post_processors
+    from lerobot.envs.utils import close_envs
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+    from lerobot.scripts.lerobot_eval import rollout
+
+    checkpoint = _train_on_lerobot_metaworld_layout(tmp_path)
+    env_cfg = MetaworldEnv(task="reach-v3")
+    envs = make_env(env_cfg, n_envs=1)
+    try:
+        vec_env = next(iter(next(iter(envs.values())).values()))
+        vec_env.envs[0]._max_episode_steps = 5  # rollout() runs until env.call("_max_episode_steps")
+        policy_cfg = PreTrainedConfig.from_pretrained(str(checkpoint))
+        policy_cfg.pretrained_path = checkpoint
+        policy = make_policy(policy_cfg, env_cfg=env_cfg).eval()
+        preprocessor, postprocessor = make_pre_post_processors(
+            policy_cfg, pretrained_path=str(checkpoint), preprocessor_overrides={"device_processor": {"device": "cpu"}}
+        )
+        env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
+        with torch.no_grad():
+            result = rollout(vec_env, policy, env_pre, env_post, preprocessor, postprocessor, seeds=[0])
+    finally:
+        close_envs(envs)
+    assert result["action"].shape == (1, 5, 4) and torch.isfinite(result["action"]).all()
+    assert policy.last_predicted_tracks.shape[:3] == (1, 1, policy.config.track_transformer.num_track_ts)
+
+
+@pytest.mark.slow
+def test_lerobot_train_then_lerobot_eval_on_metaworld(tmp_path):
+    """The same through the `lerobot-eval` CLI, one full 500-step episode (minutes on 2 cores)."""
+    pytest.importorskip("metaworld")
+    checkpoint = _train_on_lerobot_metaworld_layout(tmp_path)
+    common = ["--env.type=metaworld", "--env.task=reach-v3", "--eval.n_episodes=1", "--eval.batch_size=1"]
     evaluation = subprocess.run(
         [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", f"--output_dir={tmp_path / 'eval'}", *common],
         capture_output=True, text=True, timeout=900,
