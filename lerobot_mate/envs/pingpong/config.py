@@ -23,6 +23,15 @@ TASK_DESCRIPTION = "Hit the served ball back onto the opponent's side of the tab
 OBS_TYPES = ("pixels_agent_pos", "pixels_agent_pos_environment_state", "environment_state_agent_pos")
 DEFAULT_EPISODE_STEPS = 250
 """2.5 s at 100 Hz: the serve reaches the robot within 0.9 s and a return lands within another 1.2 s."""
+ENVIRONMENT_STATE_NAMES = ("ball.x", "ball.y", "ball.z", "ball.vx", "ball.vy", "ball.vz", "ball.valid")
+"""``environment_state``: ball position (m) and velocity (m/s) in the world frame, and whether this step's
+measurement found the ball (1) or holds the last one (0); see :mod:`lerobot_mate.envs.pingpong.ball_tracker`."""
+BALL_TRACKER_NOISE_STD = 0.003
+"""m per axis: a stereo pair ~2 m from the ball with ~1 px disparity error triangulates to a few mm."""
+BALL_TRACKER_LATENCY_MS = 20.0
+"""Exposure, transfer and triangulation of a camera-rate tracker: two 100 Hz control periods."""
+BALL_TRACKER_DROPOUT = 0.02
+"""Fraction of frames in which the tracker misses the ball (blur, occlusion by the paddle)."""
 SERVE_SPIN_LIMIT = 60.0
 """Default serve spin range per axis (rad/s) of :class:`~lerobot_mate.envs.pingpong.serve.ServeDistribution`."""
 
@@ -54,6 +63,18 @@ class PingPongEnvConfig(EnvConfig):
         camera_names: cameras in ``pixels`` (``front`` and/or ``side``); each becomes
             ``observation.images.<camera>``.
         observation_width, observation_height: camera image size.
+        camera_zoom: each camera image is the central ``1 / camera_zoom`` of the camera's view around the
+            hitting zone, rendered at ``camera_zoom`` times the resolution and cropped to
+            ``observation_width x observation_height`` (1 = the whole view). The 40 mm ball spans >= 3 px
+            in the hitting zone from 128 px without zoom, or from 64 px with ``camera_zoom=2``
+            (``scripts/measure_pingpong_ball_pixels.py``).
+        ball_tracker: ``environment_state`` is a simulated stereo tracker's measurement (on by default:
+            it is what the real robot has, so a policy trained on it can run there); false gives the
+            simulator's exact ball state (valid always 1).
+        tracker_noise_std: std (m) of the tracker's position error per axis (0 = exact positions).
+        tracker_latency_ms: age (ms) of each measurement, rounded to whole control periods.
+        tracker_dropout: probability that a step has no new measurement (its ``ball.valid`` is then 0
+            and the last measurement is repeated).
         magnus: Magnus lift on spinning balls.
         spin_limit: serve spin range per axis (rad/s); 0 serves without spin.
     """
@@ -65,6 +86,11 @@ class PingPongEnvConfig(EnvConfig):
     camera_names: list[str] = field(default_factory=lambda: ["front"])
     observation_width: int = 128
     observation_height: int = 128
+    camera_zoom: float = 1.0
+    ball_tracker: bool = True
+    tracker_noise_std: float = BALL_TRACKER_NOISE_STD
+    tracker_latency_ms: float = BALL_TRACKER_LATENCY_MS
+    tracker_dropout: float = BALL_TRACKER_DROPOUT
     magnus: bool = True
     spin_limit: float = SERVE_SPIN_LIMIT
     features: dict[str, PolicyFeature] = field(default_factory=dict)
@@ -89,7 +115,9 @@ class PingPongEnvConfig(EnvConfig):
                 )
                 self.features_map[key] = f"{OBS_IMAGES}.{camera}"
         if "environment_state" in self.obs_type:
-            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(6,))
+            self.features["environment_state"] = PolicyFeature(
+                type=FeatureType.ENV, shape=(len(ENVIRONMENT_STATE_NAMES),)
+            )
             self.features_map["environment_state"] = OBS_ENV_STATE
 
     @property
@@ -106,6 +134,11 @@ class PingPongEnvConfig(EnvConfig):
             "camera_names": tuple(self.camera_names),
             "observation_width": self.observation_width,
             "observation_height": self.observation_height,
+            "camera_zoom": self.camera_zoom,
+            "ball_tracker": self.ball_tracker,
+            "tracker_noise_std": self.tracker_noise_std,
+            "tracker_latency_ms": self.tracker_latency_ms,
+            "tracker_dropout": self.tracker_dropout,
             "control_hz": self.fps,
             "magnus": self.magnus,
             "serve": ServeDistribution(spin_limit=self.spin_limit),

@@ -9,13 +9,18 @@ from gymnasium.utils import RecordConstructorArgs
 
 from lerobot_mate.envs.mw_suite import close_before_gl_teardown
 from lerobot_mate.envs.pingpong.ball_flight import BallFlightModel
+from lerobot_mate.envs.pingpong.ball_tracker import ENVIRONMENT_STATE_DIM, BallTracker, exact_ball_state
 from lerobot_mate.envs.pingpong.config import (
+    BALL_TRACKER_DROPOUT,
+    BALL_TRACKER_LATENCY_MS,
+    BALL_TRACKER_NOISE_STD,
     GYM_ID,
     OBS_TYPES,
     TASK,
     TASK_DESCRIPTION,
     register_pingpong_env,
 )
+from lerobot_mate.envs.pingpong.outcomes import ServeJudge
 from lerobot_mate.envs.pingpong.serve import HittingZone, ServeDistribution, sample_serve
 from lerobot_mate.sim.scene import CAMERA_NAMES, PingPongScene
 
@@ -63,11 +68,18 @@ class PingPongEnv(gym.Env):
     |--------------------------------|-----------|---------|-------------------------------------------------|
     | `pixels` / `<camera>`          | (H, W, 3) | uint8   | RGB image of each camera in `camera_names`      |
     | `agent_pos`                    | (8,)      | float64 | measured joint positions, action order (m, rad) |
-    | `environment_state` (optional) | (6,)      | float64 | ball position (m) and velocity (m/s), world     |
+    | `environment_state` (optional) | (7,)      | float64 | ball x, y, z (m), vx, vy, vz (m/s), valid (0/1) |
 
     `obs_type` is `"pixels_agent_pos"` (default), `"pixels_agent_pos_environment_state"` or
     `"environment_state_agent_pos"` (no rendering). Cameras: `front` (behind the robot, down the table)
-    and `side` (from the robot's right).
+    and `side` (from the robot's right); with `camera_zoom` > 1 each image is the window of the view
+    around the hitting zone's centre, magnified.
+
+    `environment_state` comes from a simulated stereo ball tracker
+    (:class:`~lerobot_mate.envs.pingpong.ball_tracker.BallTracker`): the measured position with
+    Gaussian noise, `tracker_latency_ms` old, the velocity estimated from the last two valid positions;
+    in a drop-out step the last measurement is repeated with valid = 0. The measurements are seeded by
+    the episode seed. With `ball_tracker=False` it is the simulator's exact position and velocity.
 
     ## Rewards
     1 on the step the return lands on the opponent's half, else 0.
@@ -87,15 +99,20 @@ class PingPongEnv(gym.Env):
     diverges (`info["sim_unstable"] = True`; the observation is then the last one before the blow-up).
     Truncated by the time limit (`max_episode_steps`, 250 steps = 2.5 s at 100 Hz).
 
-    `info`: `is_success`, `paddle_hit` (the paddle has touched the ball), `sim_unstable`, and once the
-    return has touched the table, `landing_position` ((x, y) of that first contact).
+    `info`: `is_success`, `paddle_hit` (the paddle has touched the ball), `sim_unstable`, `outcome` (one
+    of `returned`, `no_contact`, `net`, `long`, `wide`, defined in
+    :mod:`lerobot_mate.envs.pingpong.outcomes`; on the last step of an episode, terminated or
+    truncated, it is the serve's class), and once the return has touched the table, `landing_position`
+    ((x, y) of that first contact).
 
     ## Arguments
     - `obs_type`: see above.
     - `camera_names`: one or two of `("front", "side")`.
     - `observation_width`, `observation_height`: camera image size in pixels.
     - `visualization_width`, `visualization_height`: size of `render()` images.
-    - `render_camera`: camera used by `render()`.
+    - `render_camera`: camera used by `render()` (always the whole view).
+    - `camera_zoom`: magnification (>= 1) of the observation cameras around the hitting zone.
+    - `ball_tracker`, `tracker_noise_std` (m), `tracker_latency_ms`, `tracker_dropout`: see above.
     - `control_hz`: control rate (Hz); `physics_timestep` must divide its period. Also `render_fps`.
     - `physics_timestep`: MuJoCo step (s), at most 1 ms.
     - `magnus`: Magnus lift on a spinning ball.
@@ -117,6 +134,11 @@ class PingPongEnv(gym.Env):
         visualization_width: int = 640,
         visualization_height: int = 480,
         render_camera: str = "front",
+        camera_zoom: float = 1.0,
+        ball_tracker: bool = True,
+        tracker_noise_std: float = BALL_TRACKER_NOISE_STD,
+        tracker_latency_ms: float = BALL_TRACKER_LATENCY_MS,
+        tracker_dropout: float = BALL_TRACKER_DROPOUT,
         control_hz: float = 100.0,
         physics_timestep: float = 0.0005,
         magnus: bool = True,
@@ -144,6 +166,10 @@ class PingPongEnv(gym.Env):
         ):
             if int(value) != value or value < 8:
                 raise ValueError(f"{name} must be an integer >= 8 pixels, got {value}")
+        if not camera_zoom >= 1:
+            raise ValueError(f"camera_zoom must be >= 1 (1 = the whole view), got {camera_zoom}")
+        if tracker_latency_ms < 0:
+            raise ValueError(f"tracker_latency_ms must be >= 0, got {tracker_latency_ms}")
         if render_mode != "rgb_array":
             raise ValueError(f"render_mode must be 'rgb_array', got {render_mode!r}")
         if control_hz <= 0:
@@ -162,6 +188,8 @@ class PingPongEnv(gym.Env):
             int(visualization_height),
         )
         self.render_camera = render_camera
+        self.camera_zoom = float(camera_zoom)
+        self._zoom_windows: dict[str, tuple[int, int]] = {}
         self.render_mode = render_mode
         self.control_period = 1.0 / control_hz
         self.metadata = {**self.metadata, "render_fps": control_hz}
@@ -174,6 +202,16 @@ class PingPongEnv(gym.Env):
         self._scene_closes_at_exit = False
         self.flight_model = BallFlightModel.identify(self.scene)
         self.limits = self.scene.limits
+        self.tracker = (
+            BallTracker(
+                tracker_noise_std,
+                round(tracker_latency_ms * 1e-3 * control_hz),
+                tracker_dropout,
+                self.control_period,
+            )
+            if ball_tracker
+            else None
+        )
         self.serve_count = 0
         """Number of resets so far; lets a stateful controller (the scripted expert) notice a new serve."""
 
@@ -190,16 +228,29 @@ class PingPongEnv(gym.Env):
             self.limits.lower - _POSITION_MARGIN, self.limits.upper + _POSITION_MARGIN, dtype=np.float64
         )
         if "environment_state" in obs_type:
-            observation_spaces["environment_state"] = spaces.Box(-np.inf, np.inf, (6,), dtype=np.float64)
+            observation_spaces["environment_state"] = spaces.Box(
+                -np.inf, np.inf, (ENVIRONMENT_STATE_DIM,), dtype=np.float64
+            )
         self.observation_space = spaces.Dict(observation_spaces)
         self._reset_episode_flags()
 
     def _reset_episode_flags(self) -> None:
-        self.paddle_hit = False
-        self.landing_position: np.ndarray | None = None
-        self.own_half_bounces = 0
+        self.judge = ServeJudge(self.scene.table)
         self._unstable = False
         self._last_observation = None
+
+    # The expert and the recorders read these; the judge keeps them.
+    @property
+    def paddle_hit(self) -> bool:
+        return self.judge.paddle_hit
+
+    @property
+    def own_half_bounces(self) -> int:
+        return self.judge.own_half_bounces
+
+    @property
+    def landing_position(self) -> np.ndarray | None:
+        return self.judge.landing_position
 
     # --- gymnasium API -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -208,39 +259,36 @@ class PingPongEnv(gym.Env):
         self.scene.reset(self.limits.home_position, serve.position, serve.velocity, serve.spin)
         self.serve_count += 1
         self._reset_episode_flags()
-        return self._observation(), self._info(success=False)
+        if self.tracker is not None:
+            # Its own stream, spawned from the episode's: the same seed gives the same measurements, and the
+            # serves do not depend on the tracker settings.
+            self._last_measurement = self.tracker.reset(self.np_random.spawn(1)[0], serve.position)
+        return self._observation(), self._info()
 
     def step(self, action):
         targets = self.limits.clamp_position(self.limits.validate(action, "action"))
         if self._unstable:  # stepped after a blow-up without reset: keep reporting the failure
-            return self._last_observation, 0.0, True, False, self._info(success=False)
+            return self._last_observation, 0.0, True, False, self._info()
         events = self.scene.advance(targets, self.control_period)
         if self.scene.is_unstable():
             self._unstable = True
-            return self._last_observation, 0.0, True, False, self._info(success=False)
-        success, failure = self._judge(events)
-        return self._observation(), float(success), success or failure, False, self._info(success)
+            return self._last_observation, 0.0, True, False, self._info()
+        self.judge.update(events)
+        if self.tracker is not None:
+            self._last_measurement = self.tracker.measure(self.scene.ball_state()[0])
+        observation = self._observation()
+        return observation, float(self.judge.success), self.judge.done, False, self._info()
 
-    def _judge(self, events) -> tuple[bool, bool]:
-        """(success, failure) from the last step's ball contacts, in order (the first decisive one counts)."""
-        for event in events:
-            if event.surface == "floor":
-                return False, True
-            if event.surface == "paddle":
-                self.paddle_hit = True
-            elif event.surface == "table":
-                on_opponent_half = event.position[0] > 0
-                if self.paddle_hit:
-                    self.landing_position = event.position[:2].copy()
-                    return on_opponent_half, not on_opponent_half
-                if not on_opponent_half:
-                    self.own_half_bounces += 1
-                    if self.own_half_bounces >= 2:
-                        return False, True
-        return False, False
-
-    def _info(self, success: bool) -> dict:
-        info = {"is_success": bool(success), "paddle_hit": self.paddle_hit, "sim_unstable": self._unstable}
+    def _info(self) -> dict:
+        ball_position = (
+            self._last_observation_ball if self._unstable else self.scene.ball_state()[0]
+        )  # after a blow-up the ball's state is garbage: judge by where it was last seen
+        info = {
+            "is_success": self.judge.success,
+            "paddle_hit": self.paddle_hit,
+            "sim_unstable": self._unstable,
+            "outcome": self.judge.outcome_at_end(ball_position),
+        }
         if self.landing_position is not None:
             info["landing_position"] = self.landing_position.copy()
         return info
@@ -249,25 +297,59 @@ class PingPongEnv(gym.Env):
         observation: dict = {}
         if "pixels" in self.obs_type:
             observation["pixels"] = {
-                name: self._render(name, self.observation_width, self.observation_height)
+                name: self._render(name, self.observation_width, self.observation_height, self.camera_zoom)
                 for name in self.camera_names
             }
         observation["agent_pos"] = self.scene.robot_positions()
+        position, velocity, _ = self.scene.ball_state()
         if "environment_state" in self.obs_type:
-            position, velocity, _ = self.scene.ball_state()
-            observation["environment_state"] = np.concatenate([position, velocity])
+            observation["environment_state"] = (
+                self._last_measurement.copy() if self.tracker is not None else exact_ball_state(position, velocity)
+            )
         self._last_observation = observation
+        self._last_observation_ball = position
         return observation
 
     def render(self) -> np.ndarray:
         return self._render(self.render_camera, self.visualization_width, self.visualization_height)
 
-    def _render(self, camera: str, width: int, height: int) -> np.ndarray:
-        image = self.scene.render(camera, width, height)
+    def _render(self, camera: str, width: int, height: int, zoom: float = 1.0) -> np.ndarray:
+        if zoom == 1.0:
+            image = self.scene.render(camera, width, height)
+        else:
+            left, top = self._zoom_window(camera)
+            full = self.scene.render(camera, round(width * zoom), round(height * zoom))
+            image = full[top : top + height, left : left + width].copy()
         if not self._scene_closes_at_exit:  # only now does a GL context exist (see close_before_gl_teardown)
             close_before_gl_teardown(self.scene)
             self._scene_closes_at_exit = True
         return image
+
+    def _zoom_window(self, camera: str) -> tuple[int, int]:
+        """(left, top) pixel of the observation window in the camera's ``camera_zoom``-times larger render:
+        centred on the hitting zone's centre, kept inside the view. The cameras do not move, so it is fixed."""
+        if camera not in self._zoom_windows:
+            zone = self.hitting_zone
+            centre = np.array([[np.mean(zone.x_range), 0.0, np.mean(zone.z_range)]])
+            full_width = round(self.observation_width * self.camera_zoom)
+            full_height = round(self.observation_height * self.camera_zoom)
+            xy, _ = self.scene.project(camera, centre, full_width, full_height)
+            u, v = xy[0]
+            left = int(np.clip(round(u * full_width - self.observation_width / 2), 0, full_width - self.observation_width))
+            top = int(np.clip(round(v * full_height - self.observation_height / 2), 0, full_height - self.observation_height))
+            self._zoom_windows[camera] = (left, top)
+        return self._zoom_windows[camera]
+
+    def ball_pixel_diameters(self, camera: str, positions: np.ndarray) -> np.ndarray:
+        """How many pixels the ball's diameter spans in this env's ``camera`` observation with its centre at
+        each of ``positions`` ``(M, 3)``: the pinhole focal length (from the camera's MuJoCo ``fovy`` and the
+        image height, times ``camera_zoom``) times the diameter over the depth along the optical axis."""
+        camera_id = self.scene.model.camera(camera).id
+        rotation = self.scene.data.cam_xmat[camera_id].reshape(3, 3)
+        depth = -((np.asarray(positions) - self.scene.data.cam_xpos[camera_id]) @ rotation)[:, 2]
+        fovy = np.deg2rad(self.scene.model.cam_fovy[camera_id])
+        focal = 0.5 * self.observation_height * self.camera_zoom / np.tan(0.5 * fovy)
+        return focal * 2 * self.scene.table.ball_radius / depth
 
     def close(self) -> None:
         self.scene.close()
@@ -277,9 +359,17 @@ class PingPongEnv(gym.Env):
         """Image positions of the ball centre, the paddle face centre and 4 points on the paddle rim, per
         camera: ``{camera: (xy (6, 2) in [0, 1], visible (6,))}``; visible = inside the image and not hidden
         behind other geometry."""
-        return self.scene.ground_truth_points(
-            self.camera_names, self.observation_width, self.observation_height
-        )
+        points = self.scene.ground_truth_points(self.camera_names, self.observation_width, self.observation_height)
+        if self.camera_zoom == 1.0:
+            return points
+        windowed = {}
+        for camera, (xy, visible) in points.items():
+            left, top = self._zoom_window(camera)
+            origin = np.array([left / self.observation_width, top / self.observation_height])
+            xy = xy * self.camera_zoom - origin  # in the window, still normalised by the observation size
+            inside = np.all((xy >= 0) & (xy <= 1), axis=1)
+            windowed[camera] = (xy, visible & inside)
+        return windowed
 
 
 class ExposeTask(gym.Wrapper, RecordConstructorArgs):
