@@ -22,7 +22,8 @@ read the simulator state through ``env.unwrapped``.
 Output
 ------
 ``<root>/<name>_demos``: features ``observation.images.<camera>`` (video), ``observation.state``
-(float32, ``agent_pos``) and ``action`` (float32, the executed, noisy action).
+(float32, ``agent_pos``), ``observation.environment_state`` if the env observes one, and ``action``
+(float32, the executed, noisy action).
 ``<root>/<name>_videos``: the same without ``action`` (LeRobot accepts action-free datasets), so
 stage 1 cannot read actions. Only successful episodes are kept; an episode ends at its first
 success. Both datasets hold the tasks in the given order, demos and videos of a task drawn from
@@ -50,7 +51,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
-from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 from tqdm.auto import tqdm
 
 GROUND_TRUTH_DIR = "ground_truth_tracks"
@@ -120,6 +121,8 @@ def rollout(
         )
         frame = {f"{OBS_IMAGES}.{cam}": image for cam, image in observation["pixels"].items()}
         frame[OBS_STATE] = np.asarray(observation["agent_pos"], dtype=np.float32)
+        if "environment_state" in observation:
+            frame[OBS_ENV_STATE] = np.asarray(observation["environment_state"], dtype=np.float32)
         if with_actions:
             frame[ACTION] = action
         frame["task"] = task_string
@@ -151,6 +154,12 @@ def dataset_features(env: gym.Env, with_actions: bool) -> dict[str, dict]:
         "shape": env.observation_space["agent_pos"].shape,
         "names": None,
     }
+    if "environment_state" in env.observation_space.spaces:
+        features[OBS_ENV_STATE] = {
+            "dtype": "float32",
+            "shape": env.observation_space["environment_state"].shape,
+            "names": None,
+        }
     if with_actions:
         features[ACTION] = {"dtype": "float32", "shape": env.action_space.shape, "names": None}
     return features
@@ -392,16 +401,21 @@ def record_pingpong(
     seed: int = 0,
     action_noise: float = PINGPONG_ACTION_NOISE,
     overwrite: bool = False,
+    obs_type: str = "pixels_agent_pos",
+    camera_zoom: float = 1.0,
+    ball_tracker: bool = True,
 ) -> dict[str, LeRobotDataset]:
     """The table-tennis datasets (``scripts/make_pingpong_dataset.py`` and the benchmark grid); only returned
-    serves are kept."""
+    serves are kept. ``obs_type``, ``camera_zoom`` and ``ball_tracker`` are the env's (an ``obs_type``
+    with ``environment_state`` also stores ``observation.environment_state``)."""
     from lerobot_mate.envs.pingpong.config import TASK
     from lerobot_mate.envs.pingpong.expert import PingPongExpert
     from lerobot_mate.envs.pingpong.pingpong import make_pingpong_env
 
     make_env = functools.partial(
         make_pingpong_env, camera_names=tuple(cameras), observation_width=image_size,
-        observation_height=image_size, control_hz=fps,
+        observation_height=image_size, control_hz=fps, obs_type=obs_type, camera_zoom=camera_zoom,
+        ball_tracker=ball_tracker,
     )  # fmt: skip
     return record_expert_datasets(
         make_env=make_env, make_expert=PingPongExpert, tasks=[TASK], root=root, name=name, n_demos=n_demos,

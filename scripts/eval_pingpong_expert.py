@@ -1,15 +1,20 @@
-"""Return rate of the scripted table-tennis expert over seeded serves.
+"""Return rate and miss breakdown of the scripted table-tennis expert over seeded serves.
 
-python scripts/eval_pingpong_expert.py --n_serves 100 --seed 0 --output outputs/pingpong_expert.json
+python scripts/eval_pingpong_expert.py --n_serves 100 --seed 0 --output benchmarks/pingpong_expert_outcomes.json
+
+Each serve is classified as returned / no_contact / net / long / wide (``info["outcome"]``, defined in
+``lerobot_mate.envs.pingpong.outcomes``).
 """
 
 import argparse
+import collections
 import dataclasses
 import json
 import math
 from pathlib import Path
 
 from lerobot_mate.envs.pingpong.expert import evaluate_expert
+from lerobot_mate.envs.pingpong.outcomes import OUTCOMES
 from lerobot_mate.envs.pingpong.serve import ServeDistribution
 
 
@@ -32,15 +37,19 @@ def main() -> None:
         f"return rate {rate:.1%} ({returned}/{len(outcomes)} serves, "
         f"seeds {args.seed}-{args.seed + args.n_serves - 1})"
     )
-    missed = [outcome.seed for outcome in outcomes if not outcome.returned]
+    counts = collections.Counter(outcome.outcome for outcome in outcomes)
+    breakdown = {name: counts.get(name, 0) for name in OUTCOMES}
+    print("outcomes: " + ", ".join(f"{name} {count}" for name, count in breakdown.items()))
+    missed = [(outcome.seed, outcome.outcome) for outcome in outcomes if not outcome.returned]
     if missed:
-        print(f"not returned: seeds {missed}")
+        print("not returned (seed, outcome): " + ", ".join(f"{seed} {name}" for seed, name in missed))
     if args.output is not None:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         report = {
             "n_serves": len(outcomes),
             "seed": args.seed,
             "return_rate": rate,
+            "outcomes": breakdown,
             "serves": [
                 # JSON has no NaN: a return that never landed on the table has no landing position.
                 {**dataclasses.asdict(outcome), "landing_position": None}

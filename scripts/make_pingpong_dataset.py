@@ -36,6 +36,13 @@ def main() -> None:
         default=PINGPONG_ACTION_NOISE,
         help="std (m or rad) of the noise on the expert's joint targets (see recording.PINGPONG_ACTION_NOISE)",
     )
+    parser.add_argument(
+        "--obs_type", default="pixels_agent_pos", help="env obs_type; *_environment_state also stores the ball tracker"
+    )
+    parser.add_argument("--camera_zoom", type=float, default=1.0, help="camera magnification around the hitting zone")
+    parser.add_argument(
+        "--exact_ball_state", action="store_true", help="environment_state = exact simulator state, not the tracker"
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     args = parser.parse_args()
 
@@ -43,6 +50,7 @@ def main() -> None:
         datasets = record_pingpong(
             args.root, args.name, args.n_demos, args.n_videos, cameras=args.cameras, image_size=args.image_size,
             fps=args.fps, seed=args.seed, action_noise=args.action_noise, overwrite=args.overwrite,
+            obs_type=args.obs_type, camera_zoom=args.camera_zoom, ball_tracker=not args.exact_ball_state,
         )  # fmt: skip
     print(describe_datasets(datasets))
 

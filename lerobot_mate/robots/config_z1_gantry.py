@@ -5,6 +5,12 @@ from dataclasses import dataclass, field
 from lerobot.cameras import CameraConfig
 from lerobot.robots import RobotConfig
 
+from lerobot_mate.envs.pingpong.config import (
+    BALL_TRACKER_DROPOUT,
+    BALL_TRACKER_LATENCY_MS,
+    BALL_TRACKER_NOISE_STD,
+)
+
 BACKENDS = ("sim", "sdk")
 
 
@@ -29,6 +35,12 @@ class Z1GantryConfig(RobotConfig):
         sim_camera_width, sim_camera_height: size of the rendered images (sim backend).
         sim_realtime: with True the simulation follows the wall clock; with False every ``send_action``
             advances exactly one control period (reproducible, faster than real time).
+        sim_environment_state: also observe the ball as the ``pingpong`` env's ``environment_state``:
+            the floats ``ball.x`` ... ``ball.valid`` (sim backend); :func:`z1_gantry_dataset_features`
+            maps them to ``observation.environment_state``, as a policy trained in the env expects.
+        sim_ball_tracker, sim_tracker_noise_std, sim_tracker_latency_ms, sim_tracker_dropout: the same
+            ball tracker as the env's ``ball_tracker``, ``tracker_*`` fields, with the same defaults.
+        sim_seed: seed of the tracker's noise and drop-outs (sim backend).
         sdk_has_gripper: whether the real arm carries Unitree's gripper (the paddle mount does not).
         gantry_driver: ``"package.module:ClassName"`` of a
             :class:`~lerobot_mate.robots.gantry.GantryDriver` for the real gantry (sdk backend).
@@ -43,6 +55,12 @@ class Z1GantryConfig(RobotConfig):
     sim_camera_width: int = 128
     sim_camera_height: int = 128
     sim_realtime: bool = True
+    sim_environment_state: bool = False
+    sim_ball_tracker: bool = True
+    sim_tracker_noise_std: float = BALL_TRACKER_NOISE_STD
+    sim_tracker_latency_ms: float = BALL_TRACKER_LATENCY_MS
+    sim_tracker_dropout: float = BALL_TRACKER_DROPOUT
+    sim_seed: int = 0
     sdk_has_gripper: bool = False
     gantry_driver: str | None = None
     gantry_driver_kwargs: dict = field(default_factory=dict)
@@ -56,6 +74,10 @@ class Z1GantryConfig(RobotConfig):
             raise ValueError(f"control_hz must be positive, got {self.control_hz}")
         if self.max_relative_target is not None and self.max_relative_target <= 0:
             raise ValueError(f"max_relative_target must be positive or None, got {self.max_relative_target}")
+        if self.backend == "sdk" and self.sim_environment_state:
+            raise ValueError(
+                "sim_environment_state is the simulated ball tracker; a real tracker is not part of the sdk backend"
+            )
         if self.backend == "sim" and self.cameras:
             raise ValueError(
                 "cameras are real cameras for the sdk backend; the sim backend renders sim_cameras"

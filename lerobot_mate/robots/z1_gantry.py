@@ -5,6 +5,10 @@ configured, to ``max_relative_target`` from the measured positions), and move th
 linearly to them over one control period at no more than the speed limits
 (:class:`~lerobot_mate.sim.z1_gantry_model.SetpointRamp`), so the simulated and the real robot
 respond to the same commands the same way.
+
+The sim backend can also measure the ball with the env's simulated tracker (``sim_environment_state``);
+LeRobot 0.4.4's robot recorder puts every float of a robot into ``observation.state``, so
+:func:`z1_gantry_dataset_features` gives the split a policy trained in the ``pingpong`` env expects.
 """
 
 from __future__ import annotations
@@ -16,10 +20,14 @@ from functools import cached_property
 
 import numpy as np
 from lerobot.cameras.utils import make_cameras_from_configs
+from lerobot.datasets.utils import hw_to_dataset_features
 from lerobot.processor import RobotAction, RobotObservation
 from lerobot.robots import Robot
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STR
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 
+from lerobot_mate.envs.pingpong.ball_tracker import BallTracker, exact_ball_state
+from lerobot_mate.envs.pingpong.config import ENVIRONMENT_STATE_NAMES
 from lerobot_mate.robots.config_z1_gantry import Z1GantryConfig
 from lerobot_mate.robots.gantry import GantryDriver, load_gantry_driver
 from lerobot_mate.sim.scene import CAMERA_NAMES, PingPongScene
@@ -36,7 +44,8 @@ class Z1Gantry(Robot):
     """Unitree Z1 with a paddle on a 2-axis gantry; see :class:`Z1GantryConfig` for the options.
 
     ``observation_features``: ``<joint>.pos`` (float) for ``gantry_x``, ``gantry_y``, ``joint1`` ...
-    ``joint6`` and one ``(height, width, 3)`` image per camera; ``action_features``: ``<joint>.pos``.
+    ``joint6``, one ``(height, width, 3)`` image per camera and, with ``sim_environment_state``, the ball
+    measurement ``ball.x`` ... ``ball.valid`` (floats); ``action_features``: ``<joint>.pos``.
     ``send_action`` needs every joint, raises ValueError on missing, unknown or non-finite values, and
     returns the targets actually sent (after clipping).
     """
@@ -64,7 +73,8 @@ class Z1Gantry(Robot):
 
     @property
     def observation_features(self) -> dict:
-        return {**dict.fromkeys(self._joint_keys, float), **self._camera_shapes}
+        ball = ENVIRONMENT_STATE_NAMES if self.config.sim_environment_state else ()
+        return {**dict.fromkeys(self._joint_keys, float), **dict.fromkeys(ball, float), **self._camera_shapes}
 
     @property
     def action_features(self) -> dict:
@@ -99,6 +109,7 @@ class Z1Gantry(Robot):
     def get_observation(self) -> RobotObservation:
         positions = self._backend.read_positions()
         observation: RobotObservation = dict(zip(self._joint_keys, map(float, positions), strict=True))
+        observation.update(self._backend.environment_state())
         observation.update(self._backend.render())
         for name, camera in self.cameras.items():
             observation[name] = camera.async_read()
@@ -131,11 +142,27 @@ class Z1Gantry(Robot):
         logger.info("%s disconnected.", self)
 
 
+def z1_gantry_dataset_features(robot: Z1Gantry, use_video: bool = True) -> dict[str, dict]:
+    """LeRobot dataset features of the robot, laid out as the ``pingpong`` env's: the joints as
+    ``observation.state``, the ball measurement (if observed) as ``observation.environment_state``, the
+    cameras as ``observation.images.<camera>`` and ``action``. LeRobot's ``build_dataset_frame`` turns a
+    :meth:`Z1Gantry.get_observation` into a frame of them."""
+    ball = set(ENVIRONMENT_STATE_NAMES)
+    others = {key: value for key, value in robot.observation_features.items() if key not in ball}
+    features = hw_to_dataset_features(others, OBS_STR, use_video)
+    if robot.config.sim_environment_state:
+        names = list(ENVIRONMENT_STATE_NAMES)
+        features[OBS_ENV_STATE] = {"dtype": "float32", "shape": (len(names),), "names": names}
+    features.update(hw_to_dataset_features(robot.action_features, ACTION, use_video))
+    return features
+
+
 class _SimulatedCell:
     """The MuJoCo table-tennis cell with an idle ball resting on the far half of the table.
 
-    In real-time mode the physics catches up with the wall clock whenever the robot is read or commanded;
-    otherwise each command advances exactly one control period.
+    In real-time mode the physics catches up with the wall clock, in whole control periods, whenever the
+    robot is read or commanded; otherwise each command advances exactly one control period. The ball
+    tracker (if observed) takes one measurement per control period, as in the env.
     """
 
     def __init__(self, config: Z1GantryConfig, limits: Z1GantryLimits):
@@ -146,13 +173,33 @@ class _SimulatedCell:
         self.limits = limits
         self.period = 1.0 / config.control_hz
         self.scene = PingPongScene()
+        self._substeps = round(self.period / self.scene.model.opt.timestep)
         self._wall_start = 0.0
+        self.tracker = (
+            BallTracker(
+                config.sim_tracker_noise_std,
+                round(config.sim_tracker_latency_ms * 1e-3 * config.control_hz),
+                config.sim_tracker_dropout,
+                self.period,
+            )
+            if config.sim_environment_state and config.sim_ball_tracker
+            else None
+        )
+        self._measurement: np.ndarray | None = None
 
     def connect(self) -> None:
         table = self.scene.table
-        resting_ball = (0.7, 0.0, table.surface_height + table.ball_radius)
+        resting_ball = np.array([0.7, 0.0, table.surface_height + table.ball_radius])
         self.scene.reset(self.limits.home_position, resting_ball, np.zeros(3), np.zeros(3))
+        if self.tracker is not None:
+            self._measurement = self.tracker.reset(np.random.default_rng(self.config.sim_seed), resting_ball)
         self._wall_start = time.perf_counter()
+
+    def _step_periods(self, n_periods: int) -> None:
+        for _ in range(n_periods):
+            self.scene.step(self._substeps)
+            if self.tracker is not None:
+                self._measurement = self.tracker.measure(self.scene.ball_state()[0])
 
     def _catch_up(self) -> None:
         if not self.config.sim_realtime:
@@ -163,7 +210,7 @@ class _SimulatedCell:
             logger.warning("z1_gantry sim fell %.2f s behind the wall clock; skipping ahead.", behind)
             self._wall_start += behind - _MAX_CATCH_UP_SECONDS
             behind = _MAX_CATCH_UP_SECONDS
-        self.scene.step(int(behind / dt))
+        self._step_periods(int(behind / (self._substeps * dt)))
         if self.scene.is_unstable():
             raise RuntimeError(
                 "z1_gantry sim diverged (MuJoCo reported bad accelerations); reconnect to reset it"
@@ -177,7 +224,17 @@ class _SimulatedCell:
         self._catch_up()
         self.scene.command(targets, self.period)
         if not self.config.sim_realtime:
-            self.scene.step(round(self.period / self.scene.model.opt.timestep))
+            self._step_periods(1)
+
+    def environment_state(self) -> dict[str, float]:
+        if not self.config.sim_environment_state:
+            return {}
+        if self.tracker is not None:
+            state = self._measurement
+        else:
+            position, velocity, _ = self.scene.ball_state()
+            state = exact_ball_state(position, velocity)
+        return dict(zip(ENVIRONMENT_STATE_NAMES, map(float, state), strict=True))
 
     def render(self) -> dict[str, np.ndarray]:
         size = (self.config.sim_camera_width, self.config.sim_camera_height)
@@ -246,6 +303,9 @@ class _UnitreeArmOnGantry:
     def command(self, targets: np.ndarray) -> None:
         with self._lock:
             self._ramp.retarget(targets, self.period)
+
+    def environment_state(self) -> dict[str, float]:
+        return {}  # a real ball tracker is not part of this backend (the config refuses the option)
 
     def render(self) -> dict[str, np.ndarray]:
         return {}  # real images come from the robot's LeRobot cameras

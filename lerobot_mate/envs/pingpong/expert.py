@@ -308,6 +308,8 @@ class ServeOutcome:
     paddle_hit: bool
     landing_position: tuple[float, float]
     """(x, y) of the return's first table contact (NaN if it never landed on the table)."""
+    outcome: str
+    """``returned`` or the miss class (:data:`lerobot_mate.envs.pingpong.outcomes.OUTCOMES`)."""
 
 
 def evaluate_expert(
@@ -331,7 +333,11 @@ def evaluate_expert(
             x, y = info.get("landing_position", (np.nan, np.nan))
             outcomes.append(
                 ServeOutcome(
-                    serve_seed, bool(info["is_success"]), bool(info["paddle_hit"]), (float(x), float(y))
+                    serve_seed,
+                    bool(info["is_success"]),
+                    bool(info["paddle_hit"]),
+                    (float(x), float(y)),
+                    info["outcome"],
                 )
             )
     finally:

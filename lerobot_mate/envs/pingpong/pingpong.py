@@ -360,16 +360,21 @@ class PingPongEnv(gym.Env):
         camera: ``{camera: (xy (6, 2) in [0, 1], visible (6,))}``; visible = inside the image and not hidden
         behind other geometry."""
         points = self.scene.ground_truth_points(self.camera_names, self.observation_width, self.observation_height)
+        return {camera: self._to_observation_window(camera, xy, visible) for camera, (xy, visible) in points.items()}
+
+    def project_to_observation(self, camera: str, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where world ``points`` ``(M, 3)`` appear in the ``camera`` observation (zoom included): xy ``(M, 2)``
+        normalised by the image size, and whether each is in front of the camera and inside the image."""
+        xy, inside = self.scene.project(camera, points, self.observation_width, self.observation_height)
+        return self._to_observation_window(camera, xy, inside)
+
+    def _to_observation_window(self, camera: str, xy: np.ndarray, visible: np.ndarray):
         if self.camera_zoom == 1.0:
-            return points
-        windowed = {}
-        for camera, (xy, visible) in points.items():
-            left, top = self._zoom_window(camera)
-            origin = np.array([left / self.observation_width, top / self.observation_height])
-            xy = xy * self.camera_zoom - origin  # in the window, still normalised by the observation size
-            inside = np.all((xy >= 0) & (xy <= 1), axis=1)
-            windowed[camera] = (xy, visible & inside)
-        return windowed
+            return xy, visible
+        left, top = self._zoom_window(camera)
+        origin = np.array([left / self.observation_width, top / self.observation_height])
+        xy = xy * self.camera_zoom - origin  # in the window, still normalised by the observation size
+        return xy, visible & np.all((xy >= 0) & (xy <= 1), axis=1)
 
 
 class ExposeTask(gym.Wrapper, RecordConstructorArgs):
