@@ -88,7 +88,7 @@ def test_observation_and_render_shapes(env):
         "front": (32, 48, 3),
         "side": (32, 48, 3),
     }
-    assert observation["agent_pos"].shape == (8,) and observation["environment_state"].shape == (6,)
+    assert observation["agent_pos"].shape == (8,) and observation["environment_state"].shape == (7,)  # ball x y z vx vy vz valid
     assert env.render().shape == (48, 64, 3)
     assert info["is_success"] is False
     assert env.metadata["render_fps"] == 100
@@ -178,6 +178,7 @@ def test_expert_returns_at_least_90_percent_of_30_serves():
     outcomes = evaluate_expert(n_serves=30, seed=1000)
     return_rate = np.mean([outcome.returned for outcome in outcomes])
     assert return_rate >= 0.9, [outcome for outcome in outcomes if not outcome.returned]
+    assert all((outcome.outcome == "returned") == outcome.returned for outcome in outcomes)
     landed = np.array([outcome.landing_position for outcome in outcomes if outcome.returned])
     assert np.all(landed[:, 0] > 0)
 

@@ -6,11 +6,15 @@ import time
 import mujoco
 import numpy as np
 import pytest
+from lerobot.datasets.utils import build_dataset_frame, dataset_to_policy_features
+from lerobot.envs.utils import env_to_policy_features
 from lerobot.robots.utils import make_robot_from_config
+from lerobot.utils.constants import OBS_STR
 
+from lerobot_mate.envs.pingpong import PingPongEnvConfig
 from lerobot_mate.envs.pingpong.pingpong import PingPongEnv
 from lerobot_mate.robots import Z1GantryConfig
-from lerobot_mate.robots.z1_gantry import SDK_MODULE, Z1Gantry
+from lerobot_mate.robots.z1_gantry import SDK_MODULE, Z1Gantry, z1_gantry_dataset_features
 from lerobot_mate.sim.scene import PingPongScene
 from lerobot_mate.sim.z1_gantry_model import Z1GantryKinematics, robot_model, z1_gantry_limits
 
@@ -164,3 +168,52 @@ def test_mujoco_scene_has_no_shadows_or_msaa():
     assert model.vis.quality.shadowsize == 0 and model.vis.quality.offsamples == 0
     assert model.opt.timestep <= 1e-3
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+@pytest.mark.parametrize("obs_type", ["pixels_agent_pos", "pixels_agent_pos_environment_state"])
+def test_sim_robot_features_match_the_env_a_policy_is_trained_on(tmp_path, obs_type):
+    """A policy made from the env's features finds the same keys and shapes in the robot's frames."""
+    env_config = PingPongEnvConfig(obs_type=obs_type, observation_width=32, observation_height=24)
+    env_features = env_to_policy_features(env_config)
+    robot = _robot(tmp_path, sim_realtime=False, sim_environment_state="environment_state" in obs_type)
+    dataset_features = z1_gantry_dataset_features(robot)
+    robot_features = dataset_to_policy_features(dataset_features)
+    assert {key: (ft.type, ft.shape) for key, ft in robot_features.items()} == {
+        key: (ft.type, ft.shape) for key, ft in env_features.items()
+    }
+    robot.connect()
+    try:
+        frame = build_dataset_frame(dataset_features, robot.get_observation(), prefix=OBS_STR)
+        for key, feature in dataset_features.items():
+            if key.startswith(OBS_STR):
+                assert frame[key].shape == tuple(feature["shape"]), key
+    finally:
+        robot.disconnect()
+
+
+def test_sim_robot_measures_the_ball_like_the_env(tmp_path):
+    exact = _robot(tmp_path, sim_realtime=False, sim_environment_state=True, sim_ball_tracker=False)
+    tracked = _robot(
+        tmp_path, sim_realtime=False, sim_environment_state=True, sim_tracker_noise_std=0.0,
+        sim_tracker_latency_ms=20.0, sim_tracker_dropout=0.0,
+    )  # fmt: skip
+    for robot in (exact, tracked):
+        robot.connect()
+    try:
+        names = [f"ball.{axis}" for axis in ("x", "y", "z", "vx", "vy", "vz", "valid")]
+        history = {"exact": [], "tracked": []}
+        for _ in range(6):
+            for name, robot in (("exact", exact), ("tracked", tracked)):
+                observation = robot.get_observation()
+                history[name].append([observation[key] for key in names])
+                robot.send_action({key: observation[key] for key in JOINT_KEYS})
+        exact_states, tracked_states = np.array(history["exact"]), np.array(history["tracked"])
+        assert np.all(exact_states[:, 6] == 1) and np.all(tracked_states[:, 6] == 1)
+        # Same cell, same commands: without noise the tracker shows the exact position 20 ms = 2 steps late.
+        np.testing.assert_allclose(tracked_states[2:, :3], exact_states[:-2, :3], atol=1e-12)
+        np.testing.assert_allclose(tracked_states[:2, :3], exact_states[:1, :3].repeat(2, axis=0), atol=1e-12)
+    finally:
+        for robot in (exact, tracked):
+            robot.disconnect()
+    with pytest.raises(ValueError, match="sim_environment_state"):
+        Z1GantryConfig(calibration_dir=tmp_path, backend="sdk", sim_environment_state=True)

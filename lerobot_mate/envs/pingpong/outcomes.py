@@ -14,7 +14,7 @@ where they started) through one serve, decides when the episode is over, and cla
 |              | table's width and short of the opponent's end line (e.g. behind the robot)                     |
 | `long`       | paddle contact, no table contact, and the ball came down beyond the opponent's end line        |
 |              | (x > half length)                                                                              |
-| `wide`       | paddle contact, no table contact, and the ball came down beside the table (|y| > half width)   |
+| `wide`       | paddle contact, no table contact, and the ball came down beside the table (abs(y) > half width)|
 |              | with x up to the opponent's end line                                                           |
 
 "Came down" is the first floor contact after the hit; if the episode ends before one (time limit or a
