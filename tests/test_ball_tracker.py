@@ -123,7 +123,7 @@ HIT = _event("paddle", -1.5, z=1.0)
     ("events", "outcome"),
     [
         ([SERVE_BOUNCE, HIT, _event("table", 0.8)], "returned"),
-        ([SERVE_BOUNCE, HIT, _event("net", 0.0, z=0.85), _event("table", 0.1)], "returned"),  # over off the net
+        ([SERVE_BOUNCE, HIT, _event("net", 0.0, z=0.85), _event("table", 0.1)], "returned"),  # net cord
         ([SERVE_BOUNCE, _event("floor", -2.2, z=0.0)], "no_contact"),
         ([SERVE_BOUNCE, _event("table", -1.2)], "no_contact"),  # second bounce on the robot's half
         ([SERVE_BOUNCE, HIT, _event("net", 0.0, z=0.85), _event("table", -0.05)], "net"),

@@ -304,7 +304,9 @@ class PingPongEnv(gym.Env):
         position, velocity, _ = self.scene.ball_state()
         if "environment_state" in self.obs_type:
             observation["environment_state"] = (
-                self._last_measurement.copy() if self.tracker is not None else exact_ball_state(position, velocity)
+                self._last_measurement.copy()
+                if self.tracker is not None
+                else exact_ball_state(position, velocity)
             )
         self._last_observation = observation
         self._last_observation_ball = position
@@ -335,8 +337,18 @@ class PingPongEnv(gym.Env):
             full_height = round(self.observation_height * self.camera_zoom)
             xy, _ = self.scene.project(camera, centre, full_width, full_height)
             u, v = xy[0]
-            left = int(np.clip(round(u * full_width - self.observation_width / 2), 0, full_width - self.observation_width))
-            top = int(np.clip(round(v * full_height - self.observation_height / 2), 0, full_height - self.observation_height))
+            left = int(
+                np.clip(
+                    round(u * full_width - self.observation_width / 2), 0, full_width - self.observation_width
+                )
+            )
+            top = int(
+                np.clip(
+                    round(v * full_height - self.observation_height / 2),
+                    0,
+                    full_height - self.observation_height,
+                )
+            )
             self._zoom_windows[camera] = (left, top)
         return self._zoom_windows[camera]
 
@@ -359,8 +371,13 @@ class PingPongEnv(gym.Env):
         """Image positions of the ball centre, the paddle face centre and 4 points on the paddle rim, per
         camera: ``{camera: (xy (6, 2) in [0, 1], visible (6,))}``; visible = inside the image and not hidden
         behind other geometry."""
-        points = self.scene.ground_truth_points(self.camera_names, self.observation_width, self.observation_height)
-        return {camera: self._to_observation_window(camera, xy, visible) for camera, (xy, visible) in points.items()}
+        points = self.scene.ground_truth_points(
+            self.camera_names, self.observation_width, self.observation_height
+        )
+        return {
+            camera: self._to_observation_window(camera, xy, visible)
+            for camera, (xy, visible) in points.items()
+        }
 
     def project_to_observation(self, camera: str, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where world ``points`` ``(M, 3)`` appear in the ``camera`` observation (zoom included): xy ``(M, 2)``
