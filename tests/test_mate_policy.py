@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
-from lerobot.utils.constants import ACTION, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 import lerobot_mate  # noqa: F401
 from bench.synthetic import make_synthetic_track_dataset
@@ -152,6 +152,26 @@ def test_one_step_window_trains_on_lerobots_squeezed_video_frames():
     batch.update({key: batch[key][:, 0] for key in policy.config.image_features})
     loss, _ = policy.train()(batch)
     assert torch.isfinite(loss)
+
+
+def test_environment_state_joins_the_state_token_in_training_and_inference():
+    """A dataset or env with `observation.environment_state` (the ping-pong ball tracker) is read by the policy."""
+    inputs, outputs = policy_features()
+    inputs[OBS_ENV_STATE] = PolicyFeature(FeatureType.ENV, (7,))
+    policy = MATEPolicy(MATEConfig(device="cpu", input_features=inputs, output_features=outputs, use_tracks=False, **POLICY))
+    assert policy.model.state_embed.in_features == 2 + 7
+    batch = training_batch(policy)
+    batch[OBS_ENV_STATE] = torch.randn(2, policy.config.n_obs_steps, 7)
+    loss, _ = policy.train()(batch)
+    loss.backward()
+    assert policy.model.state_embed.weight.grad[:, 2:].abs().sum() > 0  # the ball measurement reaches the loss
+    obs = observation(policy)
+    with pytest.raises(ValueError, match="environment_state"):
+        policy.select_action(obs)
+    policy.reset()
+    first = policy.select_action({**obs, OBS_ENV_STATE: torch.zeros(1, 7)})
+    policy.reset()
+    assert not torch.equal(first, policy.select_action({**obs, OBS_ENV_STATE: torch.full((1, 7), 3.0)}))
 
 
 def test_default_config_builds_but_training_without_track_model_is_a_clear_error():

@@ -28,6 +28,10 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     ``checkpoints/last/pretrained_model``), ``use_tracks`` (false = the plain BC baseline),
     ``n_obs_steps`` / ``chunk_size`` / ``n_action_steps`` and ``optimizer_lr``.
 
+    Inputs: every camera, ``observation.state`` and, where the dataset has it, ``observation.environment_state``
+    (e.g. the ping-pong ball tracker): the two low-dimensional ones form one state token per step, as ACT
+    feeds both to its transformer.
+
     Args:
         track_model_path: a ``mate_track`` checkpoint directory (or hub id) whose frozen weights and
             config are copied into this policy when training starts. Saved checkpoints carry them and
@@ -103,6 +107,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
         default_factory=lambda: {
             "VISUAL": NormalizationMode.IDENTITY,
             "STATE": NormalizationMode.MEAN_STD,
+            "ENV": NormalizationMode.MEAN_STD,
             "ACTION": NormalizationMode.MIN_MAX,
         }
     )
@@ -141,12 +146,13 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
         return 2 * self.query_grid**2
 
     def validate_features(self) -> None:
-        """Keeps the cameras and ``observation.state`` as inputs (a dataset's track labels are not policy
+        """Keeps the cameras, ``observation.state`` and ``observation.environment_state`` as inputs (a dataset's
+        track labels are not policy
         inputs: the frozen model predicts tracks) and checks them against the trajectory model."""
         self.input_features = {
             key: feature
             for key, feature in self.input_features.items()
-            if feature.type is FeatureType.VISUAL or key == OBS_STATE
+            if feature.type in (FeatureType.VISUAL, FeatureType.ENV) or key == OBS_STATE
         }
         if not self.image_features:
             raise ValueError("`mate` needs at least one camera feature (`observation.image` or `observation.images.*`).")

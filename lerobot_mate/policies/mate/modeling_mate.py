@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
-from lerobot.utils.constants import ACTION, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
 
 from lerobot_mate.augment import random_shift
@@ -48,12 +48,12 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         # Saved with the weights, so a checkpoint knows its trajectory model is the trained one.
         self.register_buffer("track_model_loaded", torch.tensor(loaded))
 
-        state = config.robot_state_feature
+        low_dim = [f for f in (config.robot_state_feature, config.env_state_feature) if f is not None]
         self.model = MATEModel(
             config,
             num_cameras=len(config.image_features),
             action_dim=config.action_feature.shape[0],
-            state_dim=state.shape[0] if state is not None else 0,
+            state_dim=sum(feature.shape[0] for feature in low_dim),
             num_track_ts=config.track_transformer.num_track_ts,
         )
         self.telemetry = TelemetryLog("mate", config.telemetry_path, config.telemetry_every)
@@ -118,6 +118,17 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         check_policy_inputs(batch, list(self.config.image_features), tuple(state.shape) if state is not None else None)
         check_finite(batch)
 
+    def _low_dim_state(self, batch: dict[str, Tensor]) -> Tensor | None:
+        """``observation.state`` and, where the policy has it, ``observation.environment_state`` (e.g. the
+        ping-pong ball tracker) side by side: (..., D_s + D_e), one state token per step; None without either."""
+        keys = [key for key, feature in ((OBS_STATE, self.config.robot_state_feature),
+                                         (OBS_ENV_STATE, self.config.env_state_feature)) if feature is not None]  # fmt: skip
+        missing = [key for key in keys if key not in batch]
+        if missing:
+            raise ValueError(f"The policy reads {missing} but the observation has no such key: use an env or dataset "
+                             "that provides it (e.g. --env.obs_type=pixels_agent_pos_environment_state for pingpong).")
+        return torch.cat([batch[key] for key in keys], dim=-1) if keys else None
+
     def _observe(self, batch: dict[str, Tensor]) -> None:
         """Encodes only the current step; earlier steps' encodings are reused from the history."""
         if not self._history:  # an episode's first observation
@@ -128,7 +139,7 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         text = batch.get(OBS_LANGUAGE_EMBEDDING)
         tracks = self.track_model.predict_grid(images, text) if self.track_model is not None else None
         spatial = self.model.encode_steps(images, text, tracks)  # (B, d_t)
-        self._history.append((spatial, batch.get(OBS_STATE), tracks))
+        self._history.append((spatial, self._low_dim_state(batch), tracks))
 
     def _decode_history(self) -> Tensor:
         # Pad a short history by repeating its oldest step, as the dataset pads episode starts.
@@ -168,7 +179,7 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
             images.flatten(0, 1), text.repeat_interleave(h, dim=0) if text is not None else None,
             tracks.flatten(0, 1) if tracks is not None else None,
         ).view(b, h, -1)
-        predicted = self.model.decode(spatial, batch.get(OBS_STATE), tracks)  # (B, H, C, A)
+        predicted = self.model.decode(spatial, self._low_dim_state(batch), tracks)  # (B, H, C, A)
 
         # Step i of the window predicts actions i .. i + C - 1 of the (H + C - 1)-long target sequence.
         target = batch[ACTION].unfold(1, cfg.chunk_size, 1).transpose(-1, -2)  # (B, H, C, A)
