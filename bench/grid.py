@@ -114,8 +114,11 @@ PROFILES = {
     "demo": Profile(
         name="demo", n_demos=5, n_videos=10, image_size=64, episode_length=150, eval_episodes=5,
         track_steps=500, policy_steps=600, batch_size=16, tasks={"metaworld": ("button-press-v3", "drawer-open-v3")},
+        # The demo's MoE experts are half the dense FFN's active FLOPs, without expert dropout (the sizing before
+        # the FLOP-matched presets): matched multi-modal experts cost 2.5x a dense step on CPU (narrow sub-token
+        # GEMMs, wide activations; benchmarks/MEASUREMENTS.md), which would take the demo past 30 minutes.
         track_flags=_flags("track_transformer.", dim=128, depth=4, heads=4, dim_head=32, ffn_hidden_dim=512,
-                           image_size=64, patch_size=8),
+                           image_size=64, patch_size=8, **{"moe.dense_flops_ratio": 2.0, "moe.dropout": 0.0}),
         policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=2, spatial_depth=2, temporal_depth=2,
                             head_hidden_dim=256),
     ),
