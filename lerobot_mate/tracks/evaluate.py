@@ -1,18 +1,35 @@
-"""Measure a tracker against the simulator's ground-truth tracks, and the labelling throughput."""
+"""Measure tracks against the simulator's ground-truth tracks: a tracker's (LK), a trained trajectory
+model's (``mate_track``) on held-out videos, and the labelling throughput.
+
+Both measurements query, every ``window_stride`` frames, ground-truth points visible at the window's first
+frame and compare the tracks over the next ``horizon - 1`` frames with the truth, in pixels of the stored
+video, where the point is truly visible (steps past the episode end are not scored).
+"""
 
 from __future__ import annotations
 
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
+import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_mate.feature_keys import camera_name
 from lerobot_mate.recording import ground_truth_camera, load_ground_truth
 from lerobot_mate.tracks.annotate import annotate_dataset, decode_episode, video_cameras
+from lerobot_mate.tracks.backends import future_window_indices
 from lerobot_mate.tracks.config import TrackLabelConfig
+from lerobot_mate.tracks.draw import draw_tracks
 from lerobot_mate.tracks.lk import LKConfig, LKTracker
+from lerobot_mate.text_encoder import load_text_encoder
+
+if TYPE_CHECKING:
+    from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 
 
 def _percentiles(errors: list[np.ndarray], prefix: str) -> dict[str, float]:
@@ -46,6 +63,49 @@ def _summary(
     }
 
 
+def camera_ground_truth(root: str | Path, episode_index: int, video_key: str) -> tuple[np.ndarray, np.ndarray]:
+    """(xy (N, M, 2), visible (N, M)) of one episode and camera of a dataset recorded with ground truth."""
+    ground_truth = load_ground_truth(root, episode_index)
+    camera = ground_truth_camera(video_key)
+    if camera not in ground_truth:
+        raise KeyError(
+            f"Episode {episode_index} of {root} has ground-truth tracks for cameras {sorted(ground_truth)}, "
+            f"not for {camera!r} ({video_key})."
+        )
+    return ground_truth[camera]
+
+
+def query_windows(
+    visible: np.ndarray, window_stride: int, max_points: int, rng: np.random.Generator
+) -> list[tuple[int, np.ndarray]]:
+    """(start frame, queried ground-truth point ids) every ``window_stride`` frames: up to ``max_points`` of
+    the points visible at the start, in random order (none where no point is visible)."""
+    return [
+        (start, rng.permutation(np.flatnonzero(visible[start]))[:max_points])
+        for start in range(0, len(visible), window_stride)
+    ]
+
+
+def window_errors(
+    predicted: np.ndarray, xy: np.ndarray, visible: np.ndarray, start: int, ids: np.ndarray, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel error of one window's tracks against the ground truth at the steps inside the episode.
+
+    Args:
+        predicted: (T, C, 2) tracks of the points ``ids`` queried at frame ``start``, step 0 = the query.
+        xy, visible: the episode's ground truth, (N, M, 2) in [0, 1] and (N, M).
+        size: (height, width) of the video in pixels.
+
+    Returns:
+        steps (S,) = 1 .. min(T, N - start) - 1, error (S, C) in pixels, truly visible (S, C).
+    """
+    height, width = size
+    steps = np.arange(1, min(len(predicted), len(xy) - start))
+    truth_xy = xy[start + steps][:, ids]  # (S, C, 2)
+    error = np.linalg.norm((predicted[steps] - truth_xy) * [width, height], axis=-1)
+    return steps, error, visible[start + steps][:, ids]
+
+
 def evaluate_lk(
     repo_id: str,
     root: str | Path,
@@ -75,35 +135,27 @@ def evaluate_lk(
     tracker = LKTracker(lk)
     rng = np.random.default_rng(seed)
     totals = {camera: {"tracked": [], "visible": [], "agree": 0, "steps": 0} for camera in cameras}
-    n_episodes = (
-        dataset.meta.total_episodes
-        if max_episodes is None
-        else min(max_episodes, dataset.meta.total_episodes)
-    )
     image_sizes = {}
-    for episode_index in range(n_episodes):
-        ground_truth = load_ground_truth(root, episode_index)
+    for episode_index in range(_episode_count(dataset, max_episodes)):
         for camera, video_key in cameras.items():
             frames = decode_episode(dataset, episode_index, video_key)
             n_frames, height, width = frames.shape[:3]
             image_sizes[camera] = [height, width]
-            xy, visible = ground_truth[ground_truth_camera(video_key)]
+            xy, visible = camera_ground_truth(root, episode_index, video_key)
+            windows = query_windows(visible, window_stride, max_points_per_window, rng)
             point_ids = [np.zeros(0, dtype=int)] * n_frames
-            for start in range(0, n_frames, window_stride):
-                ids = np.flatnonzero(visible[start])
-                point_ids[start] = rng.permutation(ids)[:max_points_per_window]
+            for start, ids in windows:
+                point_ids[start] = ids
             queries = [xy[start, ids] for start, ids in enumerate(point_ids)]
             tracks, tracked = tracker.track_windows(frames, queries, horizon)
             total = totals[camera]
-            for start, ids in enumerate(point_ids):
-                steps = np.arange(1, min(horizon, n_frames - start))
-                if not len(ids) or not len(steps):
+            for start, ids in windows:
+                steps, error, truth_visible = window_errors(
+                    tracks[start].transpose(1, 0, 2), xy, visible, start, ids, (height, width)
+                )
+                if not error.size:
                     continue
-                truth_xy = xy[start + steps][:, ids]  # (S, C, 2)
-                truth_visible = visible[start + steps][:, ids]  # (S, C)
-                lk_xy = tracks[start][:, steps].transpose(1, 0, 2)
                 lk_visible = tracked[start][:, steps].T
-                error = np.linalg.norm((lk_xy - truth_xy) * [width, height], axis=-1)
                 total["tracked"].append(error[truth_visible & lk_visible])
                 total["visible"].append(error[truth_visible])
                 total["agree"] += int((truth_visible == lk_visible).sum())
@@ -120,6 +172,177 @@ def evaluate_lk(
         sorted({tuple(s) for s in image_sizes.values()}),
     )
     return results
+
+
+def _episode_count(dataset: LeRobotDataset, max_episodes: int | None) -> int:
+    total = dataset.meta.total_episodes
+    return total if max_episodes is None else min(max_episodes, total)
+
+
+@dataclass
+class TrackErrorTally:
+    """Pixel errors at truly visible steps, overall and per horizon step, of a model and of zero motion
+    (every point staying at its query: the error a model that learned no motion gets)."""
+
+    horizon: int
+    errors: list[np.ndarray] = field(default_factory=list)
+    zero_motion: list[np.ndarray] = field(default_factory=list)
+    per_step: dict[int, list[np.ndarray]] = field(default_factory=dict)
+    n_windows: int = 0
+
+    def add(self, steps: np.ndarray, error: np.ndarray, zero_motion: np.ndarray, visible: np.ndarray) -> None:
+        """One window: steps (S,), errors (S, C) of the model and of zero motion, truly visible (S, C)."""
+        self.n_windows += 1
+        self.errors.append(error[visible])
+        self.zero_motion.append(zero_motion[visible])
+        for row, step in enumerate(steps):
+            self.per_step.setdefault(int(step), []).append(error[row][visible[row]])
+
+    def merged(self, *others: TrackErrorTally) -> TrackErrorTally:
+        total = TrackErrorTally(self.horizon)
+        for tally in (self, *others):
+            total.errors += tally.errors
+            total.zero_motion += tally.zero_motion
+            for step, errors in tally.per_step.items():
+                total.per_step.setdefault(step, []).extend(errors)
+            total.n_windows += tally.n_windows
+        return total
+
+    def summary(self) -> dict:
+        """``median_px``/``p90_px``/``mean_px``, ``zero_motion_*`` the same for zero motion, ``per_step_median_px``
+        (steps ahead -> median; step 0, the query, is not scored), ``n_errors`` and ``n_windows``."""
+        return {
+            "n_windows": self.n_windows,
+            "n_errors": int(sum(map(len, self.errors))),
+            **_percentiles(self.errors, ""),
+            **_percentiles(self.zero_motion, "zero_motion_"),
+            "per_step_median_px": {step: _percentiles(self.per_step[step], "")["median_px"]
+                                   for step in sorted(self.per_step)},  # fmt: skip
+        }
+
+
+def evaluate_track_model(
+    policy: MATETrackPolicy,
+    repo_id: str,
+    root: str | Path,
+    window_stride: int = 4,
+    max_points_per_window: int | None = None,
+    max_episodes: int | None = None,
+    seed: int = 0,
+    batch_size: int = 32,
+    video_backend: str | None = None,
+) -> dict[str, dict]:
+    """A trained trajectory model's track error on videos recorded with ground truth (held-out ones: the
+    model never saw them), per camera the model was trained on and over all of them.
+
+    For every window (``window_stride`` frames apart) the model sees the frame, the episode's task string and
+    up to ``max_points_per_window`` (default: the model's ``num_track_points``) ground-truth points visible
+    there, and predicts their tracks over its horizon T; scored at steps 1..T-1 inside the episode where the
+    point is truly visible, in pixels of the stored video.
+
+    Returns:
+        ``{camera or "all": {...}}``: :meth:`TrackErrorTally.summary` plus ``image_size`` (height, width).
+    """
+    dataset = LeRobotDataset(repo_id, root=root, video_backend=video_backend)
+    missing = sorted(set(policy.config.image_features) - set(dataset.meta.video_keys))
+    if missing:
+        raise ValueError(
+            f"The trajectory model was trained on cameras {sorted(policy.config.image_features)}, but the dataset "
+            f"at {root} has no video for {missing} (its videos: {dataset.meta.video_keys})."
+        )
+    n_points = max_points_per_window or policy.config.num_track_points
+    horizon = policy.config.track_transformer.num_track_ts
+    rng = np.random.default_rng(seed)
+    policy.eval()
+    tallies = {key: TrackErrorTally(horizon) for key in policy.config.image_features}
+    image_sizes = {}
+    for episode_index in range(_episode_count(dataset, max_episodes)):
+        task = dataset.meta.episodes[episode_index]["tasks"][0]
+        for video_key, tally in tallies.items():
+            frames = decode_episode(dataset, episode_index, video_key)
+            image_sizes[video_key] = list(frames.shape[1:3])
+            xy, visible = camera_ground_truth(root, episode_index, video_key)
+            windows = [w for w in query_windows(visible, window_stride, n_points, rng) if len(w[1])]
+            predicted = predict_windows(policy, frames, xy, windows, task, n_points, batch_size)
+            for (start, ids), tracks in zip(windows, predicted, strict=True):
+                steps, error, truth_visible = window_errors(tracks, xy, visible, start, ids, frames.shape[1:3])
+                if not error.size:
+                    continue
+                stay = np.broadcast_to(xy[start, ids], tracks.shape)
+                _, zero_motion, _ = window_errors(stay, xy, visible, start, ids, frames.shape[1:3])
+                tally.add(steps, error, zero_motion, truth_visible)
+    results = {}
+    for video_key, tally in tallies.items():
+        results[camera_name(video_key)] = {"image_size": image_sizes.get(video_key), **tally.summary()}
+    first, *rest = tallies.values()
+    results["all"] = {"image_size": sorted({tuple(s) for s in image_sizes.values()}), **first.merged(*rest).summary()}
+    return results
+
+
+def predict_windows(
+    policy: MATETrackPolicy,
+    frames: np.ndarray,
+    xy: np.ndarray,
+    windows: list[tuple[int, np.ndarray]],
+    task: str,
+    n_points: int,
+    batch_size: int = 32,
+) -> list[np.ndarray]:
+    """The model's tracks (T, C, 2) of each window's queried points ``xy[start, ids]``, from ``frames[start]``.
+
+    Each window is queried with exactly ``n_points`` points, its C <= ``n_points`` points repeated to fill up
+    (training draws its queries with replacement too), so windows batch together; the repeats are dropped."""
+    device = next(policy.parameters()).device
+    cfg = policy.config.track_transformer
+    text = load_text_encoder(cfg.text_encoder, cfg.text_pooling)([task]).to(device)  # (1, D)
+    out = []
+    for first in range(0, len(windows), batch_size):
+        chunk = windows[first : first + batch_size]
+        images = torch.from_numpy(frames[[start for start, _ in chunk]]).permute(0, 3, 1, 2).float() / 255
+        queries = torch.from_numpy(np.stack([xy[start, np.resize(ids, n_points)] for start, ids in chunk]))
+        tracks = policy.predict_tracks(images.to(device), text.expand(len(chunk), -1), queries.float().to(device))
+        tracks = tracks[:, 0].cpu().numpy()  # (B, T, n_points, 2)
+        out += [window[:, : len(ids)] for window, (_, ids) in zip(tracks, chunk, strict=True)]
+    return out
+
+
+def draw_predicted_vs_true(
+    policy: MATETrackPolicy,
+    repo_id: str,
+    root: str | Path,
+    episode_index: int = 0,
+    video_key: str | None = None,
+    n_windows: int = 4,
+    max_points: int = 16,
+    scale: int = 4,
+    seed: int = 0,
+    video_backend: str | None = None,
+) -> np.ndarray:
+    """A picture of one episode: ``n_windows`` evenly spaced frames, the true tracks of points visible there on
+    top, the model's predicted tracks of the same points below (the same colour per point in both rows).
+
+    ``video_key`` defaults to the model's first camera. Returns an RGB uint8 image."""
+    dataset = LeRobotDataset(repo_id, root=root, video_backend=video_backend)
+    video_key = video_key or next(iter(policy.config.image_features))
+    frames = decode_episode(dataset, episode_index, video_key)
+    xy, visible = camera_ground_truth(root, episode_index, video_key)
+    horizon = policy.config.track_transformer.num_track_ts
+    rng = np.random.default_rng(seed)
+    starts = np.linspace(0, max(len(frames) - horizon, 0), n_windows).round().astype(int)
+    windows = [(int(start), rng.permutation(np.flatnonzero(visible[start]))[:max_points]) for start in starts]
+    predicted = predict_windows(policy, frames, xy, windows, dataset.meta.episodes[episode_index]["tasks"][0], max_points)
+    inside = future_window_indices(len(frames), horizon)
+    columns = []
+    for (start, ids), tracks in zip(windows, predicted, strict=True):
+        truth = draw_tracks(frames[start], xy[inside[start]][:, ids], visible[inside[start]][:, ids], scale=scale)
+        guess = draw_tracks(frames[start], tracks, np.ones(tracks.shape[:2], bool), scale=scale)
+        columns.append(np.concatenate([_label(truth, f"truth t={start}"), _label(guess, "predicted")], axis=0))
+    return np.concatenate(columns, axis=1)
+
+
+def _label(image: np.ndarray, text: str) -> np.ndarray:
+    cv2.putText(image, text, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+    return image
 
 
 def measure_annotation_throughput(
