@@ -28,6 +28,7 @@ import numpy as np
 
 from bench.eval_episodes import STEPS_FILE
 from bench.moe_cost import NO_AUX_PRESETS, TABLE2_PRESETS
+from bench.track_error import HELDOUT_RECORD_SEED, TRACK_ERROR_FILE, cell_summary
 from lerobot_mate.presets import preset_path
 from lerobot_mate.training_runs import finished_run_message
 
@@ -47,7 +48,8 @@ class Profile:
 
     ``eval_batch_size`` episodes run side by side in one vector env (LeRobot's batched evaluation);
     ``curve_every`` > 0 saves a checkpoint every that many policy steps and :meth:`Grid.run_curve`
-    evaluates each on ``validation_episodes`` episodes per task."""
+    evaluates each on ``validation_episodes`` episodes per task. ``heldout_videos`` action-free videos per task,
+    recorded with another seed, measure every trajectory model's track error (:meth:`Grid.track_error`)."""
 
     name: str
     n_demos: int
@@ -67,6 +69,7 @@ class Profile:
     validation_episodes: int = 20
     curve_every: int = 0
     stage1_from: str | None = None  # a profile whose datasets and trajectory models this one reuses
+    heldout_videos: int = 5
 
     @property
     def stage1_name(self) -> str:
@@ -99,7 +102,7 @@ CPU = Profile(
 
 PROFILES = {
     "toy": Profile(
-        name="toy", n_demos=2, n_videos=2, image_size=32, episode_length=10, eval_episodes=1,
+        name="toy", n_demos=2, n_videos=2, heldout_videos=1, image_size=32, episode_length=10, eval_episodes=1,
         track_steps=2, policy_steps=2, batch_size=4, tasks={"metaworld": ("reach-v3",)},
         track_flags=_flags("track_transformer.", dim=32, depth=2, heads=2, dim_head=16, ffn_hidden_dim=64,
                            image_size=32, patch_size=8),
@@ -140,15 +143,16 @@ class Suite:
 
     name: str
     tasks: tuple[str, ...]
-    record: Callable[..., dict]  # record(root, name, tasks, profile) -> {"demos": ds, "videos": ds}
+    record: Callable[..., dict]  # record(root, name, tasks, profile, seed=0) -> {"demos": ds, "videos": ds}
     env_flags: Callable[[str, Profile], list[str]]  # (task, profile) -> lerobot-eval --env.* flags
     min_eval_episodes: int = 0  # the profile's eval_episodes, raised to this (except in the toy profile)
 
 
-def _record_metaworld(root: Path, name: str, tasks, profile: Profile) -> dict:
+def _record_metaworld(root: Path, name: str, tasks, profile: Profile, seed: int = 0) -> dict:
     from lerobot_mate.recording import record_metaworld_suite
 
-    return record_metaworld_suite(root, name, tasks, profile.n_demos, profile.n_videos, image_size=profile.image_size)
+    return record_metaworld_suite(root, name, tasks, profile.n_demos, profile.n_videos, image_size=profile.image_size,
+                                  seed=seed)  # fmt: skip
 
 
 def _metaworld_env_flags(task: str, profile: Profile) -> list[str]:
@@ -156,10 +160,10 @@ def _metaworld_env_flags(task: str, profile: Profile) -> list[str]:
             f"--env.episode_length={profile.episode_length}"]  # fmt: skip
 
 
-def _record_pingpong(root: Path, name: str, tasks, profile: Profile) -> dict:
+def _record_pingpong(root: Path, name: str, tasks, profile: Profile, seed: int = 0) -> dict:
     from lerobot_mate.recording import record_pingpong
 
-    return record_pingpong(root, name, profile.n_demos, profile.n_videos, image_size=profile.image_size)
+    return record_pingpong(root, name, profile.n_demos, profile.n_videos, image_size=profile.image_size, seed=seed)
 
 
 def _pingpong_env_flags(task: str, profile: Profile) -> list[str]:
@@ -229,6 +233,7 @@ class Grid:
         tasks = profile.tasks_of(suite)
         started = time.perf_counter()
         policy_dir, track_dir, seconds, routing = self.train_policy(suite, profile, variant, seed)
+        track_error = self.track_error(suite, profile, variant.track_preset, track_dir) if track_dir else None
         cell_dir = self.cell_dir(suite, profile, variant, seed)
         episodes = profile.eval_episodes if profile.name == "toy" else max(profile.eval_episodes, suite.min_eval_episodes)
         per_episode = {t: self.evaluate(policy_dir, suite, t, profile, EVAL_SEED_START, episodes, cell_dir / "eval" / t)
@@ -243,7 +248,7 @@ class Grid:
             "per_task_success": per_task, "success": float(np.mean(list(per_task.values()))),
             "per_episode": per_episode,
             "train_seconds": seconds,
-            "cell_seconds": time.perf_counter() - started, "routing": routing,
+            "cell_seconds": time.perf_counter() - started, "routing": routing, "track_error": track_error,
             "machine": machine(), "command": " ".join(sys.argv),
         }  # fmt: skip
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -325,6 +330,29 @@ class Grid:
                 self.log(f"[grid] labelling tracks ({self.tracker}) into {labelled}")
                 annotate_dataset(f"local/{name}_videos", videos, labelled, config=TrackLabelConfig(backend=self.tracker))
         return demos, labelled
+
+    def heldout_videos(self, suite: Suite, profile: Profile) -> Path:
+        """Action-free videos of the suite's tasks that no model trains on (another recording seed); recorded once."""
+        root = self.work / f"{suite.name}_{profile.stage1_name}" / "data"
+        name = f"{suite.name}_heldout"
+        with _exclusive(root):
+            if not (root / f"{name}_videos" / "meta" / "info.json").is_file():
+                self.log(f"[grid] recording held-out {suite.name} videos into {root}")
+                heldout = replace(profile, n_demos=0, n_videos=profile.heldout_videos)
+                suite.record(root, name, profile.tasks_of(suite), heldout, seed=HELDOUT_RECORD_SEED)
+        return root / f"{name}_videos"
+
+    def track_error(self, suite: Suite, profile: Profile, preset: str, track_dir: Path) -> dict:
+        """The trajectory model's track error on the held-out videos (:func:`bench.track_error.cell_summary`),
+        measured once per model: the JSON and a picture of true vs predicted tracks sit in its folder."""
+        out = self.track_model_dir(suite, profile, preset) / TRACK_ERROR_FILE
+        videos = self.heldout_videos(suite, profile)
+        with _exclusive(out.parent):
+            if not out.is_file():
+                self._run([sys.executable, str(REPO / "scripts" / "eval_track_model.py"), f"--policy.path={track_dir}",
+                           f"--dataset.root={videos}", f"--output={out}", f"--plot={out.with_suffix('.png')}"],
+                          out.with_suffix(".log"))  # fmt: skip
+        return cell_summary(out)
 
     def track_model_dir(self, suite: Suite, profile: Profile, preset: str) -> Path:
         return self.work / f"{suite.name}_{profile.stage1_name}" / "track_models" / preset

@@ -14,6 +14,7 @@ import numpy as np
 
 from bench import stats
 from bench.moe_cost import cost_table
+from bench.track_error import track_error_table
 
 # The paper's averages over the four LIBERO suites (10 demos per task), for comparison only:
 # a different benchmark (LIBERO, 128 px, 20 rollouts per task) and a far larger compute budget.
@@ -244,6 +245,14 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
                 "Each judged on the difference a - b of the task averages over the seeds both rows have: **holds** / "
                 "**reversed** when its 95% interval excludes 0, **not resolved** when it contains 0.", "",
                 *_orderings(chosen, suite), ""]  # fmt: skip
+        track_error = track_error_table(chosen, TABLE2_ROWS)
+        if track_error:
+            out += ["### Trajectory models on held-out videos (track prediction error)", "",
+                    "Pixel error of each trajectory model's predicted tracks against the simulator's ground truth on "
+                    "action-free videos recorded with another seed (`scripts/eval_track_model.py`), at the truly visible "
+                    "steps 1..T-1 of windows queried with ground-truth points; zero motion = every point left at its "
+                    "query. One trajectory model per preset (training seed 0), shared by the policy seeds.", "",
+                    *track_error, ""]  # fmt: skip
         routing = _routing(chosen)
         if routing:
             out += ["### Expert balance of the trajectory models (end of training)", "", *routing, ""]

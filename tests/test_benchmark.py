@@ -40,6 +40,10 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     steps = episode["steps_to_success"][0]
     assert (steps is None) == (episode["success"][0] == 0) and (steps is None or 1 <= steps <= 10)
     assert saved["track_moe"]["router"] == "cosine" and saved["eval_seeds"] == {"start": EVAL_SEED_START, "count": 1}
+    # stage 1's direct metric: the trajectory model's track error on held-out videos, with its picture
+    track_error = saved["track_error"]
+    assert track_error["all"]["n_errors"] > 0 and 0 <= track_error["all"]["median_px"] <= track_error["all"]["p90_px"]
+    assert Path(track_error["file"]).with_suffix(".png").is_file() and "heldout" in track_error["dataset_root"]
 
     stamp = path.stat().st_mtime_ns
     messages.clear()
@@ -48,6 +52,7 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
 
     report = render_report(load_cells(tmp_path / "cells"))
     assert "Table 2 layout" in report and "| mate |" in report and "59.67" in report and "paired protocol" in report
+    assert "Trajectory models on held-out videos" in report and "| mate | " in report.split("held-out videos")[1]
 
     # a toy learning curve on the same recordings: a checkpoint per step, each on the validation seeds, resumable
     curve = replace(PROFILES["toy"], name="toy_curve", stage1_from="toy", curve_every=1, validation_episodes=2)

@@ -1,0 +1,46 @@
+"""The benchmark grid's stage-1 metric: each trajectory model's track error on held-out videos.
+
+:meth:`bench.grid.Grid.track_error` records a held-out video set per suite and profile (seed
+``HELDOUT_RECORD_SEED``, the training videos use seed 0), runs ``scripts/eval_track_model.py`` on each
+trained trajectory model and keeps :func:`cell_summary` of its JSON in every cell that uses the model;
+:func:`track_error_table` renders those in ``benchmarks/RESULTS.md`` beside the success tables.
+"""
+
+import json
+from pathlib import Path
+
+HELDOUT_RECORD_SEED = 1
+TRACK_ERROR_FILE = "track_error.json"  # in the trajectory model's folder, with track_error.png beside it
+SUMMARY_KEYS = ("median_px", "p90_px", "mean_px", "zero_motion_median_px", "zero_motion_p90_px", "n_errors")
+
+
+def cell_summary(path: Path) -> dict:
+    """The part of ``scripts/eval_track_model.py``'s JSON a cell keeps: per camera and ``all``, the error
+    percentiles, the zero-motion reference and the count; plus the held-out set and where the full file is."""
+    results = json.loads(Path(path).read_text())
+    return {
+        "dataset_root": results["dataset_root"], "file": str(path),
+        **{camera: {key: row[key] for key in SUMMARY_KEYS} for camera, row in results["accuracy"].items()},
+    }  # fmt: skip
+
+
+def track_error_table(cells: list[dict], rows: tuple[str, ...]) -> list[str]:
+    """One row per trajectory-model preset among ``cells`` (the cells of one suite and profile), ``rows``
+    first: median / p90 pixel error per camera and over all, beside zero motion's."""
+    summaries = {}
+    for cell in cells:
+        if cell.get("track_error") and cell["track_preset"] not in summaries:
+            summaries[cell["track_preset"]] = cell["track_error"]
+    if not summaries:
+        return []
+    cameras = sorted({key for s in summaries.values() for key, row in s.items() if isinstance(row, dict)} - {"all"})
+    columns = [*cameras, "all"]
+    lines = ["| trajectory model | " + " | ".join(f"{c}: median / p90 px" for c in columns) +
+             " | zero motion (all): median / p90 px | errors scored |", "|---|" + "---|" * (len(columns) + 2)]  # fmt: skip
+    for preset in sorted(summaries, key=lambda p: (rows.index(p) if p in rows else len(rows), p)):
+        summary = summaries[preset]
+        values = [f"{summary[c]['median_px']:.2f} / {summary[c]['p90_px']:.2f}" if c in summary else "" for c in columns]
+        every = summary["all"]
+        lines.append(f"| {preset} | " + " | ".join(values) + f" | {every['zero_motion_median_px']:.2f} / "
+                     f"{every['zero_motion_p90_px']:.2f} | {every['n_errors']} |")  # fmt: skip
+    return lines
