@@ -33,13 +33,16 @@ def track_error_table(cells: list[dict], rows: tuple[str, ...]) -> list[str]:
             summaries[cell["track_preset"]] = cell["track_error"]
     if not summaries:
         return []
-    cameras = sorted({key for s in summaries.values() for key, row in s.items() if isinstance(row, dict)} - {"all"})
+    cameras = sorted({key for s in summaries.values() for key, row in s.items() if isinstance(row, dict)})
+    cameras.remove("all")
     columns = [*cameras, "all"]
-    lines = ["| trajectory model | " + " | ".join(f"{c}: median / p90 px" for c in columns) +
-             " | zero motion (all): median / p90 px | errors scored |", "|---|" + "---|" * (len(columns) + 2)]  # fmt: skip
+    header = " | ".join(f"{c}: median / p90 px" for c in columns)
+    lines = [f"| trajectory model | {header} | zero motion (all): median / p90 px | errors scored |",
+             "|---|" + "---|" * (len(columns) + 2)]  # fmt: skip
     for preset in sorted(summaries, key=lambda p: (rows.index(p) if p in rows else len(rows), p)):
         summary = summaries[preset]
-        values = [f"{summary[c]['median_px']:.2f} / {summary[c]['p90_px']:.2f}" if c in summary else "" for c in columns]
+        values = [f"{summary[c]['median_px']:.2f} / {summary[c]['p90_px']:.2f}" if c in summary else ""
+                  for c in columns]  # fmt: skip
         every = summary["all"]
         lines.append(f"| {preset} | " + " | ".join(values) + f" | {every['zero_motion_median_px']:.2f} / "
                      f"{every['zero_motion_p90_px']:.2f} | {every['n_errors']} |")  # fmt: skip

@@ -29,7 +29,9 @@ def load_track_model(path: Path) -> MATETrackPolicy:
     """The ``mate_track`` checkpoint at ``path``; any other folder is an error naming what it holds."""
     config = path / "config.json"
     if not config.is_file():
-        raise FileNotFoundError(f"{config} does not exist: --policy.path must be a checkpoint's pretrained_model folder.")
+        raise FileNotFoundError(
+            f"{config} does not exist: --policy.path must be a checkpoint's pretrained_model folder."
+        )
     policy_type = json.loads(config.read_text()).get("type")
     if policy_type != "mate_track":
         raise ValueError(

@@ -21,12 +21,12 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_mate.feature_keys import camera_name
 from lerobot_mate.recording import ground_truth_camera, load_ground_truth
+from lerobot_mate.text_encoder import load_text_encoder
 from lerobot_mate.tracks.annotate import annotate_dataset, decode_episode, video_cameras
 from lerobot_mate.tracks.backends import future_window_indices
 from lerobot_mate.tracks.config import TrackLabelConfig
 from lerobot_mate.tracks.draw import draw_tracks
 from lerobot_mate.tracks.lk import LKConfig, LKTracker
-from lerobot_mate.text_encoder import load_text_encoder
 
 if TYPE_CHECKING:
     from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
@@ -330,7 +330,8 @@ def draw_predicted_vs_true(
     rng = np.random.default_rng(seed)
     starts = np.linspace(0, max(len(frames) - horizon, 0), n_windows).round().astype(int)
     windows = [(int(start), rng.permutation(np.flatnonzero(visible[start]))[:max_points]) for start in starts]
-    predicted = predict_windows(policy, frames, xy, windows, dataset.meta.episodes[episode_index]["tasks"][0], max_points)
+    task = dataset.meta.episodes[episode_index]["tasks"][0]
+    predicted = predict_windows(policy, frames, xy, windows, task, max_points)
     inside = future_window_indices(len(frames), horizon)
     columns = []
     for (start, ids), tracks in zip(windows, predicted, strict=True):
