@@ -38,7 +38,7 @@ def test_window_errors_score_visible_steps_inside_the_episode_in_pixels():
     # A window at the episode's last frames scores only the steps it has.
     assert window_errors(predicted, xy, visible, 4, np.array([0]), (10, 20))[0].tolist() == [1]
 
-    tally = TrackErrorTally(horizon=4)
+    tally = TrackErrorTally()
     tally.add(steps, error, np.zeros_like(error), truth_visible)
     tally.add(np.array([1]), np.array([[1.0, 2.0]]), np.array([[1.0, 1.0]]), np.array([[True, True]]))
     summary = tally.summary()

@@ -184,7 +184,6 @@ class TrackErrorTally:
     """Pixel errors at truly visible steps, overall and per horizon step, of a model and of zero motion
     (every point staying at its query: the error a model that learned no motion gets)."""
 
-    horizon: int
     errors: list[np.ndarray] = field(default_factory=list)
     zero_motion: list[np.ndarray] = field(default_factory=list)
     per_step: dict[int, list[np.ndarray]] = field(default_factory=dict)
@@ -199,7 +198,7 @@ class TrackErrorTally:
             self.per_step.setdefault(int(step), []).append(error[row][visible[row]])
 
     def merged(self, *others: TrackErrorTally) -> TrackErrorTally:
-        total = TrackErrorTally(self.horizon)
+        total = TrackErrorTally()
         for tally in (self, *others):
             total.errors += tally.errors
             total.zero_motion += tally.zero_motion
@@ -251,10 +250,9 @@ def evaluate_track_model(
             f"at {root} has no video for {missing} (its videos: {dataset.meta.video_keys})."
         )
     n_points = max_points_per_window or policy.config.num_track_points
-    horizon = policy.config.track_transformer.num_track_ts
     rng = np.random.default_rng(seed)
     policy.eval()
-    tallies = {key: TrackErrorTally(horizon) for key in policy.config.image_features}
+    tallies = {key: TrackErrorTally() for key in policy.config.image_features}
     image_sizes = {}
     for episode_index in range(_episode_count(dataset, max_episodes)):
         task = dataset.meta.episodes[episode_index]["tasks"][0]
