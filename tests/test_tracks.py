@@ -229,6 +229,8 @@ def test_draw_tracks_and_save(tmp_path):
     assert drawn.shape == (3, 64, 64, 3) and drawn.dtype == np.uint8 and drawn.any()
     single = draw_tracks(frames[0], tracks[0], vis[0] * 0, scale=2)  # invisible: hollow start circles only
     assert single.shape == (32, 32, 3) and single.any()
+    # visibility left out means all visible, for one frame as for many
+    assert np.array_equal(draw_tracks(frames[0], tracks[0], scale=2), draw_tracks(frames[0], tracks[0], vis[0], scale=2))
     with pytest.raises(ValueError, match="Shapes do not match"):
         draw_tracks(frames, tracks[:2], vis)
     for name in ("tracks.gif", "tracks.mp4"):

@@ -65,9 +65,9 @@ def draw_tracks(
     """
     single = frames_or_frame.ndim == 3
     frames = frames_or_frame[None] if single else frames_or_frame
-    tracks = tracks[None] if single else tracks
     if vis is None:
         vis = np.ones(tracks.shape[:-1], dtype=bool)
+    tracks = tracks[None] if single else tracks
     vis = (vis[None] if single else vis).astype(bool)
     if len(frames) != len(tracks) or tracks.shape[:-1] != vis.shape or tracks.shape[-1] != 2:
         raise ValueError(
