@@ -220,7 +220,8 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
            "Success rates in % from `scripts/benchmark_fewdemo.py`: the mean over training seeds and, in brackets, its "
            "95% interval from a hierarchical bootstrap (resample the training seeds, then the episodes within each "
            "seed and task; `bench/stats.py`). The paper's LIBERO averages are shown beside ours for orientation "
-           "only (different benchmark, compute and protocol).", ""]  # fmt: skip
+           "only (different benchmark, compute and protocol). Speed, tool and run-history measurements: "
+           "[MEASUREMENTS.md](MEASUREMENTS.md).", ""]  # fmt: skip
     if not cells:
         return "\n".join([*out, "No finished cells yet.", ""])
     for suite, profile, label in sorted({(c["suite"], c["profile"]["name"], protocol(c)) for c in cells}):
