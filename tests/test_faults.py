@@ -282,6 +282,13 @@ def test_interrupted_training_resumes_and_a_finished_run_says_so(run, tmp_path):
     assert json.loads((output_dir / "checkpoints/last/training_state/training_step.json").read_text())["step"] == 4
     message = finished_run_message(output_dir, 4)
     assert message and "step 4" in message and "--steps=4" in message and str(output_dir) in message
+    # resuming the finished run through plain lerobot-train says so in its log, and trains nothing
+    finished = output_dir / "checkpoints/last/training_state/training_step.json"
+    before = finished.stat().st_mtime_ns
+    again = lerobot_train(dataset, output_dir, f"--config_path={config}", "--resume=true", "--steps=4")
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "already finished" in again.stdout + again.stderr and "--steps=4" in again.stdout + again.stderr
+    assert finished.stat().st_mtime_ns == before
     assert digest(dataset) == inputs
 
 

@@ -21,6 +21,7 @@ from lerobot_mate.policies.mate.track_guidance import build_track_guidance, wind
 from lerobot_mate.policies.mate_track.modeling_mate_track import WeightsFileErrors, check_task_strings, sincos_1d
 from lerobot_mate.processor_steps import check_policy_inputs
 from lerobot_mate.telemetry import TelemetryLog
+from lerobot_mate.training_runs import warn_if_resuming_a_finished_run
 from lerobot_mate.transformer import RoutingSummary, Transformer
 
 HUB_DOWNLOAD_ARGS = ("force_download", "resume_download", "proxies", "token", "cache_dir", "local_files_only", "revision")
@@ -42,6 +43,7 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         super().__init__(config)
         config.validate_features()
         self.config = config
+        warn_if_resuming_a_finished_run(config.pretrained_path)
         if config.use_tracks or config.use_language_token:
             check_task_strings(dataset_meta, self.name)
         self.track_model, loaded = build_track_guidance(config)

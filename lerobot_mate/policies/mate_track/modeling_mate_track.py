@@ -20,6 +20,7 @@ from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
 from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig, TrackTransformerConfig
 from lerobot_mate.telemetry import TelemetryLog
 from lerobot_mate.text_encoder import load_text_encoder
+from lerobot_mate.training_runs import warn_if_resuming_a_finished_run
 from lerobot_mate.transformer import Transformer
 
 
@@ -59,6 +60,7 @@ class MATETrackPolicy(WeightsFileErrors, PreTrainedPolicy):
 
     def __init__(self, config: MATETrackConfig, dataset_meta=None, **kwargs):
         super().__init__(config)
+        warn_if_resuming_a_finished_run(config.pretrained_path)
         config.validate_features()
         check_task_strings(dataset_meta, self.name)
         self.config = config
