@@ -59,10 +59,11 @@ def _table(chosen: list[dict], rows, paper: dict[str, float], expert: dict | Non
     lines = ["| method | " + " | ".join(tasks) + " | average | seeds | train min (track + policy) | paper (LIBERO avg) |",
              "|---|" + "---|" * (len(tasks) + 4)]  # fmt: skip
     if expert is not None and set(tasks) <= set(expert["per_task"]):
-        per_task = [f"{expert['per_task'][t]['success_rate']:.0f} (median {expert['per_task'][t]['steps_median']:g} steps)"
-                    if expert["per_task"][t]["steps_median"] is not None else "0" for t in tasks]  # fmt: skip
-        average = np.mean([expert["per_task"][t]["success_rate"] for t in tasks])
-        lines.append("| scripted expert | " + " | ".join(per_task) + f" | {average:.1f} | - | - | |")
+        estimates, average = _expert_estimates(expert, tasks)
+        per_task = [f"{e} (median {expert['per_task'][t]['steps_median']:g} steps)"
+                    if expert["per_task"][t]["steps_median"] is not None else str(e)
+                    for t, e in zip(tasks, estimates, strict=True)]  # fmt: skip
+        lines.append("| scripted expert | " + " | ".join(per_task) + f" | {average} | - | - | |")
     for variant in rows:
         runs = _runs(chosen, variant)
         if not runs:
@@ -73,6 +74,11 @@ def _table(chosen: list[dict], rows, paper: dict[str, float], expert: dict | Non
         lines.append(f"| {variant} | " + " | ".join(map(str, per_task)) + f" | {average} | "
                      f"{len(runs)} | {track:.1f} + {policy:.1f} | {reference} |")  # fmt: skip
     return lines
+
+
+def _expert_estimates(expert: dict, tasks: list[str]) -> tuple[list["stats.Estimate"], "stats.Estimate"]:
+    """The scripted experts' success per task and on average, with intervals over their episodes (one "seed")."""
+    return stats.estimate(np.asarray([[expert["per_task"][t]["success"] for t in tasks]], dtype=float))
 
 
 def _runs(chosen: list[dict], variant: str) -> list[dict]:
@@ -268,9 +274,11 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
                 f"`python scripts/eval_mw_expert.py`: MetaWorld's scripted expert of each task, action noise "
                 f"{expert['action_noise']:g}, on the env seeds {seeds['start']}-{seeds['start'] + seeds['count'] - 1} "
                 f"at episode_length {expert['episode_length']}.", "",
-                "| task | success % | steps to success: median | max | seconds |", "|---|---|---|---|---|",
-                *[f"| {t} | {r['success_rate']:.0f} | {r['steps_median']} | {r['steps_max']} | {r['seconds']:.1f} |"
-                  for t, r in expert["per_task"].items()], ""]  # fmt: skip
+                "| task | success % [95% interval] | episodes | steps to success: median | max | seconds |",
+                "|---|---|---|---|---|---|",
+                *[f"| {t} | {e} | {len(r['success'])} | {r['steps_median']} | {r['steps_max']} | {r['seconds']:.1f} |"
+                  for (t, r), e in zip(expert["per_task"].items(), _expert_estimates(expert, list(expert["per_task"]))[0],
+                                       strict=True)], ""]  # fmt: skip
     out += _presets_cost()
     out += _power(cells)
     if figures_dir is not None:

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
+from bench import stats  # noqa: E402
 from bench.grid import PROFILES, VARIANTS, Grid  # noqa: E402
 from bench.report import render_report  # noqa: E402
 
@@ -31,13 +32,16 @@ def main() -> None:
     cells = [grid.run_cell("metaworld", PROFILES["demo"], variant, args.seed) for variant in args.variants]
     report = args.work / "RESULTS.md"
     report.write_text(render_report(cells))
-    print("\n| variant | " + " | ".join(cells[0]["per_task_success"]) + " | average | train s |")
-    print("|---|" + "---|" * (len(cells[0]["per_task_success"]) + 2))
+    tasks = list(cells[0]["per_task_success"])
+    print("\n| variant | " + " | ".join(tasks) + " | average | train s |")
+    print("|---|" + "---|" * (len(tasks) + 2))
     for cell in cells:
+        per_task, average = stats.estimate(stats.success_array([cell], tasks))
         seconds = sum(cell["train_seconds"].values())
-        tasks = " | ".join(f"{v:.0f}" for v in cell["per_task_success"].values())
-        print(f"| {cell['variant']} | {tasks} | {cell['success']:.1f} | {seconds:.0f} |")
-    print(f"\nsuccess rates in %; full report: {report}")
+        print(f"| {cell['variant']} | " + " | ".join(map(str, per_task)) + f" | {average} | {seconds:.0f} |")
+    episodes = len(stats.episode_successes(cells[0], tasks[0]))
+    print(f"\nsuccess in % over {episodes} episodes per task (one episode = {100 / episodes:.0f} points), 95% bootstrap "
+          f"interval over the episodes in brackets; full report: {report}")
 
 
 if __name__ == "__main__":
