@@ -24,14 +24,9 @@ from lerobot_mate.policies.mate.configuration_mate import MATEConfig
 from lerobot_mate.policies.mate.modeling_mate import MATEPolicy
 from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors
 from lerobot_mate.policies.mate_track.configuration_mate_track import TrackTransformerConfig
-from lerobot_mate.presets import preset_policy_fields
+from lerobot_mate.presets import preset_moe
 
 TASK = "return the ball to the opponent's half"
-
-
-def preset_moe(name: str) -> MoEConfig:
-    """The trajectory model's FFN of the preset ``name`` (e.g. "baseline", "mate")."""
-    return MoEConfig(**preset_policy_fields(name)["track_transformer"]["moe"])
 
 
 def env_features(env: str) -> tuple[dict[str, PolicyFeature], dict[str, PolicyFeature]]:

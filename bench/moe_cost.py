@@ -9,20 +9,15 @@ one block, the model's dense FFN width and dropout), so the counts are those of 
 import argparse
 from dataclasses import dataclass
 
-from lerobot_mate.moe import MoEConfig, MoEFFN
+from lerobot_mate.moe import MoEFFN
 from lerobot_mate.policies.mate_track.configuration_mate_track import TrackTransformerConfig
-from lerobot_mate.presets import preset_policy_fields
+from lerobot_mate.presets import preset_moe
 from lerobot_mate.transformer import Transformer
 
 # The paper's Table 2 rows (and the paper-style top-2 linear row), as preset names, the dense baseline first.
 TABLE2_PRESETS = ("baseline", "switch", "linear_moe", "cosine_moe", "cosine_moe_tn", "mm_moe", "mate")
 # The same rows without the load-balancing loss, for the Fig. 4 route/processed-load comparison.
 NO_AUX_PRESETS = ("cosine_moe_noaux", "cosine_moe_tn_noaux", "mm_moe_noaux", "mate_noaux")
-
-
-def preset_moe(name: str) -> MoEConfig:
-    """The ``policy.track_transformer.moe`` block of the preset ``name``."""
-    return MoEConfig(**preset_policy_fields(name)["track_transformer"]["moe"])
 
 
 def preset_layer(name: str, dim: int, ffn_hidden_dim: int, dropout: float | None = None) -> MoEFFN:

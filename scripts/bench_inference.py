@@ -25,10 +25,10 @@ from bench.latency import (  # noqa: E402
     inference_policy,
     machine,
     measure_latency,
-    preset_moe,
     profile_overrides,
     raw_observations,
 )
+from lerobot_mate.presets import preset_moe  # noqa: E402
 
 
 def main() -> None:

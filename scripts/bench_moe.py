@@ -43,8 +43,9 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 
-from bench.moe_cost import TABLE2_PRESETS, preset_moe  # noqa: E402
+from bench.moe_cost import TABLE2_PRESETS  # noqa: E402
 from lerobot_mate.moe import MoEConfig, MoEFFN  # noqa: E402
+from lerobot_mate.presets import preset_moe  # noqa: E402
 
 TABLE_2 = TABLE2_PRESETS
 

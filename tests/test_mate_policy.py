@@ -13,7 +13,6 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 import lerobot_mate  # noqa: F401
 from bench.synthetic import make_synthetic_track_dataset
 from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING, image_key
-from lerobot_mate.publish import publish_checkpoint
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig
 from lerobot_mate.policies.mate.modeling_mate import MATEPolicy
 from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors
@@ -24,6 +23,7 @@ from lerobot_mate.policies.mate_track.configuration_mate_track import (
     track_feature_keys,
 )
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
+from lerobot_mate.publish import publish_checkpoint
 
 BIN = Path(sys.executable).parent
 TRACK = {"dim": 32, "depth": 2, "heads": 2, "dim_head": 16, "ffn_hidden_dim": 64, "image_size": 32, "patch_size": 8}

@@ -19,16 +19,12 @@ from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig, TrackTransformerConfig
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 from lerobot_mate.policies.mate_track.processor_mate_track import make_mate_track_pre_post_processors
-from lerobot_mate.presets import preset_names, preset_policy_fields
+from lerobot_mate.presets import preset_moe, preset_names
 
 REPO = Path(__file__).resolve().parents[1]
 PRESETS = preset_names()
 TINY = {"dim": 32, "depth": 2, "heads": 2, "dim_head": 16, "ffn_hidden_dim": 64, "image_size": 32, "patch_size": 8}
 TINY_FLAGS = [f"--policy.track_transformer.{k}={v}" for k, v in TINY.items()]
-
-
-def preset_moe(name: str) -> MoEConfig:
-    return MoEConfig(**preset_policy_fields(name)["track_transformer"]["moe"])
 
 
 def features(cameras=("front",), size: int | tuple[int, int] = 32, horizon=16, pool=40) -> dict[str, PolicyFeature]:

@@ -423,7 +423,7 @@ def test_table2_presets_match_the_dense_ffn_in_flops_dropout_and_losses(profile)
 def _differing_fields(a: str, b: str) -> set[str]:
     from dataclasses import asdict
 
-    from bench.moe_cost import preset_moe
+    from lerobot_mate.presets import preset_moe
 
     fa, fb = asdict(preset_moe(a)), asdict(preset_moe(b))
     return {key for key in fa if fa[key] != fb[key]}

@@ -14,9 +14,9 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_mate.envs.mw_suite import MWSuiteEnv, make_mw_expert
 from lerobot_mate.recording import (
+    check_output_dir,
     episode_seed,
     load_ground_truth,
-    check_output_dir,
     record_expert_datasets,
     rollout,
 )

@@ -12,13 +12,13 @@ from bench.latency import (
     inference_policy,
     measure_latency,
     measure_training,
-    preset_moe,
     raw_observations,
     unit_stats,
 )
 from bench.synthetic import make_synthetic_track_dataset
 from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
 from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors
+from lerobot_mate.presets import preset_moe
 from lerobot_mate.text_encoder import load_text_encoder
 
 pytestmark = pytest.mark.usefixtures("one_thread")  # tiny models: see conftest.py

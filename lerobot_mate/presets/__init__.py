@@ -35,3 +35,10 @@ def preset_path(name: str) -> Path:
 def preset_policy_fields(name: str) -> dict:
     """The ``policy`` section of the preset ``name``, as a dict of config fields."""
     return json.loads(preset_path(name).read_text())["policy"]
+
+
+def preset_moe(name: str):
+    """The trajectory model's FFN config (``policy.track_transformer.moe``) of the preset ``name``, as a ``MoEConfig``."""
+    from lerobot_mate.moe import MoEConfig
+
+    return MoEConfig(**preset_policy_fields(name)["track_transformer"]["moe"])

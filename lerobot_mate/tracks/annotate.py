@@ -26,8 +26,8 @@ from lerobot.datasets.utils import write_stats
 from lerobot.datasets.video_utils import decode_video_frames
 from tqdm.auto import tqdm
 
-from lerobot_mate.feature_keys import camera_name, track_vis_key, tracks_key
 from lerobot_mate.dataset_check import check_dataset
+from lerobot_mate.feature_keys import camera_name, track_vis_key, tracks_key
 from lerobot_mate.recording import atomic_output_dir
 from lerobot_mate.tracks.backends import TrackerBackend, make_backend
 from lerobot_mate.tracks.config import TrackLabelConfig
