@@ -218,18 +218,94 @@ def _power(cells: list[dict]) -> list[str]:
             "variance dominates, so more seeds, not more episodes, is what resolves it.", ""]  # fmt: skip
 
 
+def _serve_rate(returned: list[int]) -> "stats.Estimate":
+    """Return rate over one run's serves with its bootstrap interval."""
+    _, rate = stats.estimate(np.asarray(returned, dtype=float)[None, None, :])
+    return rate
+
+
+def _misses(outcomes: list[str]) -> str:
+    from lerobot_mate.envs.pingpong.outcomes import MISSES
+
+    return " | ".join(str(sum(o == name for o in outcomes)) for name in MISSES)
+
+
+def pingpong_section(runs: dict, probe: dict | None = None, expert: dict | None = None) -> list[str]:
+    """The table-tennis recipe (``benchmarks/run_pingpong.sh``, collected by ``scripts/collect_pingpong_runs.py``):
+    return rates on the same 100 serves with bootstrap intervals, miss classes, the paired difference of the
+    MATE-guided and dense-guided policies, the trajectory models' held-out track error and the probe rows."""
+    out = ["## Table tennis on the ball tracker (`benchmarks/run_pingpong.sh`)", "",
+           "`mate` policies trained by `lerobot-train` on expert returns seen through the 64 px `front` camera "
+           "zoomed 2x on the hitting zone plus the simulated ball tracker (`observation.environment_state`), without "
+           "the joint state (`use_robot_state=false`), a 5-step history and 10-step action chunks executed 5 at a "
+           "time; evaluated by `lerobot-eval --env.type=pingpong` on the same 100 seeded serves (seeds "
+           "100000-100099). Intervals: 95% bootstrap over serves (and training seeds where there are several).", "",
+           "| policy | demos | seeds | return rate % [95% interval] | no_contact | net | long | wide | stage-2 min |",
+           "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    if expert is not None:
+        serves = expert["serves"]
+        out.append(f"| scripted expert (seeds {expert['seed']}-{expert['seed'] + len(serves) - 1}) | - | - | "
+                   f"{_serve_rate([int(s['returned']) for s in serves])} | "
+                   f"{_misses([s['outcome'] for s in serves])} | - |")  # fmt: skip
+    groups: dict[tuple[str, int], list[dict]] = {}
+    for run in runs["policies"]:
+        groups.setdefault((run["track_model"], run["demos"]), []).append(run)
+    for (track_model, demos), group in sorted(groups.items()):
+        x = np.asarray([run["success"] for run in group], dtype=float)[:, None, :]
+        _, rate = stats.estimate(x)
+        minutes = np.mean([run["train_seconds"] for run in group]) / 60
+        out.append(f"| `mate`, {track_model} trajectory model | {demos} | {len(group)} | {rate} | "
+                   f"{_misses([o for run in group for o in run['outcomes']])} | {minutes:.0f} |")  # fmt: skip
+    out.append("")
+    for demos in sorted({demos for _, demos in groups}):
+        mate, base = groups.get(("mate", demos)), groups.get(("baseline", demos))
+        if not mate or not base:
+            continue
+        seeds = sorted({r["seed"] for r in mate} & {r["seed"] for r in base})
+        pick = lambda group: np.asarray([next(r["success"] for r in group if r["seed"] == s) for s in seeds], float)  # noqa: E731
+        d = stats.compare(pick(mate)[:, None, :], pick(base)[:, None, :], ">", paired=True)
+        out.append(f"- MATE-guided > dense-guided ({demos} demos): **{d.verdict}** (mate - baseline = "
+                   f"{d.difference.mean:+.1f} points, 95% interval [{d.difference.low:+.1f}, {d.difference.high:+.1f}]; "
+                   f"{len(seeds)} seed(s) x {d.episodes} serves, paired).")  # fmt: skip
+    if runs.get("track_models"):
+        out += ["", "Trajectory models (LK labels of the action-free videos), error against the simulator's ball and "
+                "paddle tracks on 10 held-out videos (`scripts/eval_track_model.py`):", "",
+                "| trajectory model | median px | p90 px | zero motion: median / p90 px | training min |",
+                "|---|---|---|---|---|"]  # fmt: skip
+        for name, model in runs["track_models"].items():
+            error = model["track_error"]["accuracy"]["all"]
+            out.append(f"| {name} | {error['median_px']:.2f} | {error['p90_px']:.2f} | "
+                       f"{error['zero_motion_median_px']:.2f} / {error['zero_motion_p90_px']:.2f} | "
+                       f"{model['train_seconds'] / 60:.0f} |")  # fmt: skip
+    if probe is not None:
+        out += ["", "What the observations carry, without cameras (`scripts/probe_pingpong_observations.py`: an MLP "
+                f"from the tracker window to 10-step chunks, {probe['steps']} steps of batch 256, 100 serves each):", "",
+                "| probe row | demos | return rate % [95% interval] | no_contact | net | long | wide | train CPU-s |",
+                "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for row in probe["rows"]:
+            o = row["outcomes"]
+            out.append(f"| {row['name']} | {row['demos']} | {row['return_rate']:.0f} [{row['interval'][0]:.0f}, "
+                       f"{row['interval'][1]:.0f}] | {o['no_contact']} | {o['net']} | {o['long']} | {o['wide']} | "
+                       f"{row['train_cpu_seconds']:.0f} |")  # fmt: skip
+        out += ["", f"- command: `{probe['command']}`"]
+    return [*out, ""]
+
+
 def render_report(cells: list[dict], figures_dir: Path | None = None, expert: dict | None = None,
-                  curve_points: list[dict] | None = None) -> str:  # fmt: skip
+                  curve_points: list[dict] | None = None, pingpong: dict | None = None) -> str:  # fmt: skip
     """RESULTS.md from the cells; ``expert``: the row of ``scripts/eval_mw_expert.py``; ``curve_points``:
-    :func:`load_curve_points`."""
+    :func:`load_curve_points`; ``pingpong``: ``{"runs": ..., "probe": ..., "expert": ...}`` for
+    :func:`pingpong_section`."""
     out = ["# Few-demo benchmark results", "",
            "Success rates in % from `scripts/benchmark_fewdemo.py`: the mean over training seeds and, in brackets, its "
            "95% interval from a hierarchical bootstrap (resample the training seeds, then the episodes within each "
            "seed and task; `bench/stats.py`). The paper's LIBERO averages are shown beside ours for orientation "
            "only (different benchmark, compute and protocol). Speed, tool and run-history measurements: "
            "[MEASUREMENTS.md](MEASUREMENTS.md).", ""]  # fmt: skip
+    table_tennis = (pingpong_section(pingpong["runs"], pingpong.get("probe"), pingpong.get("expert"))
+                    if pingpong and pingpong.get("runs") else [])  # fmt: skip
     if not cells:
-        return "\n".join([*out, "No finished cells yet.", ""])
+        return "\n".join([*out, "No finished cells yet.", "", *table_tennis])
     for suite, profile, label in sorted({(c["suite"], c["profile"]["name"], protocol(c)) for c in cells}):
         chosen = [c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile and protocol(c) == label]
         example = chosen[0]
@@ -268,6 +344,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
                 *[f"- command: `{command}`" for command in commands], ""]  # fmt: skip
     out += _budgets(cells)
     out += _curves(curve_points or [])
+    out += table_tennis
     if expert is not None:
         seeds = expert["eval_seeds"]
         out += ["## Scripted experts on the evaluation seeds", "",

@@ -7,6 +7,10 @@ post-processor). Prints a Markdown table and writes the JSON.
 
     .venv/bin/python scripts/bench_inference.py --out benchmarks/bench_inference.json
     .venv/bin/python scripts/bench_inference.py --envs pingpong --sizes paper --compile  # + torch.compile
+    .venv/bin/python scripts/bench_inference.py --envs --policy_paths outputs/run/checkpoints/last/pretrained_model
+
+``--policy_paths`` times trained checkpoints as they are (their config, trajectory model and inputs), each
+named by its path; ``--envs`` with no value leaves out the randomly initialised variants.
 """
 
 import argparse
@@ -28,12 +32,13 @@ from bench.latency import (  # noqa: E402
     profile_overrides,
     raw_observations,
 )
+from lerobot_mate.policies.mate.modeling_mate import MATEPolicy  # noqa: E402
 from lerobot_mate.presets import preset_moe  # noqa: E402
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--envs", nargs="+", default=["pingpong", "metaworld"],
+    parser.add_argument("--envs", nargs="*", default=["pingpong", "metaworld"],
                         choices=["pingpong", "pingpong2", "metaworld"])
     parser.add_argument("--sizes", nargs="+", default=["paper", "cpu"], choices=["paper", "cpu"])
     parser.add_argument("--presets", nargs="+", default=["baseline", "mate"], help="configs/policy/<name>.json")
@@ -42,6 +47,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
     parser.add_argument("--compile", action="store_true",
                         help="also time each variant with its trajectory model under torch.compile")
+    parser.add_argument("--policy_paths", nargs="+", default=[], help="trained mate checkpoints to time as well")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/bench_inference.json"))
     args = parser.parse_args()  # fmt: skip
     torch.set_num_threads(args.threads)
@@ -61,6 +67,11 @@ def main() -> None:
                             policy.track_model.predict, dynamic=False, options={"freezing": True}
                         )
                     variants.append(InferenceVariant(name, policy, raw_observations(inputs, count=8)))
+    for path in args.policy_paths:
+        policy = MATEPolicy.from_pretrained(path).eval()
+        variants.append(InferenceVariant(path, policy, raw_observations(policy.config.input_features, count=8)))
+    if not variants:
+        parser.error("nothing to time: name --envs or --policy_paths")
     before = machine()
     results = measure_latency(variants, calls=args.calls, warmup=args.warmup)
     report = {"machine": before, "load_average_1min_after": machine()["load_average_1min"], "results": results}

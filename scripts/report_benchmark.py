@@ -22,11 +22,17 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "RESULTS.md")
     parser.add_argument("--expert", type=Path, default=REPO / "benchmarks" / "expert_metaworld.json",
                         help="the expert row (scripts/eval_mw_expert.py); left out when the file is missing")
+    parser.add_argument("--pingpong", type=Path, default=REPO / "benchmarks" / "pingpong_policy.json",
+                        help="the table-tennis runs (scripts/collect_pingpong_runs.py); left out when missing")
     args = parser.parse_args()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     expert = json.loads(args.expert.read_text()) if args.expert.is_file() else None
+    benchmarks = REPO / "benchmarks"
+    pingpong = {name: json.loads(path.read_text()) if path.is_file() else None
+                for name, path in (("runs", args.pingpong), ("probe", benchmarks / "pingpong_probe.json"),
+                                   ("expert", benchmarks / "pingpong_expert_eval_seeds.json"))}  # fmt: skip
     report = render_report(load_cells(args.cells), figures_dir=args.out.parent, expert=expert,
-                           curve_points=load_curve_points(args.cells))
+                           curve_points=load_curve_points(args.cells), pingpong=pingpong)
     args.out.write_text(report)
     print(args.out)
 

@@ -16,6 +16,7 @@ from lerobot_mate.recording import record_pingpong
 from lerobot_mate.sim.scene import BallEvent, TableGeometry
 
 BIN = Path(sys.executable).parent
+REPO = Path(__file__).resolve().parents[1]
 STATE = "pixels_agent_pos_environment_state"
 
 
@@ -211,7 +212,8 @@ def test_lerobot_train_and_eval_on_the_tracker_observation(tmp_path):
         [
             str(BIN / "lerobot-train"), "--policy.type=mate", "--policy.use_tracks=false", "--policy.device=cpu",
             "--policy.push_to_hub=false", "--policy.image_size=32", "--policy.patch_size=8",
-            "--policy.n_obs_steps=2", "--dataset.repo_id=local/pp_demos", f"--dataset.root={demos.root}",
+            "--policy.n_obs_steps=2", "--policy.use_robot_state=false", "--policy.chunk_size=4",
+            "--policy.n_action_steps=2", "--dataset.repo_id=local/pp_demos", f"--dataset.root={demos.root}",
             f"--output_dir={run}", "--steps=2", "--batch_size=2", "--num_workers=0", "--save_freq=2",
             "--wandb.enable=false",
         ],
@@ -229,3 +231,17 @@ def test_lerobot_train_and_eval_on_the_tracker_observation(tmp_path):
     assert evaluation.returncode == 0, evaluation.stderr[-3000:]
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert info["overall"]["pc_success"] == 0.0  # 10 steps end before the serve arrives
+    saved = json.loads((checkpoint / "config.json").read_text())
+    assert "observation.state" not in saved["input_features"]
+    assert "observation.environment_state" in saved["input_features"]
+    # the benchmark's evaluation keeps each episode's miss class
+    episodes = tmp_path / "episodes"
+    evaluation = subprocess.run(
+        [
+            sys.executable, str(REPO / "bench" / "eval_episodes.py"), f"--policy.path={checkpoint}",
+            f"--output_dir={episodes}", "--eval.n_episodes=2", "--eval.batch_size=2", "--seed=5", *env_flags,
+        ],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert evaluation.returncode == 0, evaluation.stderr[-3000:]
+    assert json.loads((episodes / "episode_outcomes.json").read_text()) == ["no_contact", "no_contact"]

@@ -174,6 +174,30 @@ def test_environment_state_joins_the_state_token_in_training_and_inference():
     assert not torch.equal(first, policy.select_action({**obs, OBS_ENV_STATE: torch.full((1, 7), 3.0)}))
 
 
+def test_without_robot_state_the_joint_positions_are_not_an_input():
+    """`use_robot_state=false` (the table-tennis setting): actions do not depend on `observation.state`, the
+    environment state still drives them, and an observation without joint positions is accepted."""
+    inputs, outputs = policy_features()
+    inputs[OBS_ENV_STATE] = PolicyFeature(FeatureType.ENV, (7,))
+    config = MATEConfig(device="cpu", input_features=inputs, output_features=outputs, use_tracks=False,
+                        use_robot_state=False, **POLICY)  # fmt: skip
+    policy = MATEPolicy(config)
+    assert OBS_STATE not in config.input_features and policy.model.state_embed.in_features == 7
+    batch = training_batch(policy)
+    batch[OBS_ENV_STATE] = torch.randn(2, config.n_obs_steps, 7)
+    loss, _ = policy.train()(batch)
+    loss.backward()
+    obs = {**observation(policy), OBS_ENV_STATE: torch.zeros(1, 7)}
+    first = policy.select_action(obs)
+    policy.reset()
+    assert torch.equal(first, policy.select_action({**obs, OBS_STATE: torch.full((1, 2), 5.0)}))
+    policy.reset()
+    del obs[OBS_STATE]
+    assert torch.equal(first, policy.select_action(obs))
+    policy.reset()
+    assert not torch.equal(first, policy.select_action({**obs, OBS_ENV_STATE: torch.full((1, 7), 3.0)}))
+
+
 def test_default_config_builds_but_training_without_track_model_is_a_clear_error():
     inputs, outputs = policy_features()
     policy = MATEPolicy(MATEConfig(device="cpu", input_features=inputs, output_features=outputs))

@@ -103,3 +103,17 @@ def test_report_prints_paired_verdicts_with_intervals_from_per_episode_cells():
                      r"episodes per task, paired episodes\)\.", report)
     assert "trajectory guidance beats plain BC: **not resolved** (baseline - bc = +0.0 points" in report
     assert "| mate | 100.0 [100.0, 100.0] | 100.0 [100.0, 100.0] | 100.0 [100.0, 100.0] |" in report
+
+
+def test_pingpong_section_reports_rates_misses_and_the_paired_verdict():
+    """Two policies on the same 100 serves: 80 vs 50 returns, the misses counted per class."""
+    def run(track_model, returned, miss):
+        outcomes = ["returned"] * returned + [miss] * (100 - returned)
+        return {"track_model": track_model, "demos": 400, "seed": 0, "train_seconds": 600.0,
+                "success": [int(o == "returned") for o in outcomes], "outcomes": outcomes}  # fmt: skip
+
+    runs = {"policies": [run("mate", 80, "net"), run("baseline", 50, "no_contact")], "track_models": {}}
+    lines = render_report([], pingpong={"runs": runs})
+    assert re.search(r"\| `mate`, mate trajectory model \| 400 \| 1 \| 80\.0 \[\S+, \S+\] \| 0 \| 20 \| 0 \| 0 \| 10 \|", lines)
+    assert re.search(r"\| `mate`, baseline trajectory model \| 400 \| 1 \| 50\.0 \[\S+, \S+\] \| 50 \| 0 \| 0 \| 0 \|", lines)
+    assert re.search(r"MATE-guided > dense-guided \(400 demos\): \*\*holds\*\* \(mate - baseline = \+30\.0 points", lines)

@@ -231,6 +231,9 @@ def test_draw_tracks_and_save(tmp_path):
     assert single.shape == (32, 32, 3) and single.any()
     # visibility left out means all visible, for one frame as for many
     assert np.array_equal(draw_tracks(frames[0], tracks[0], scale=2), draw_tracks(frames[0], tracks[0], vis[0], scale=2))
+    # a frame without any visible point (the ball out of view) is the frame, enlarged
+    empty = draw_tracks(frames[0], tracks[0][:, :0], vis[0][:, :0], scale=2)
+    assert empty.shape == (32, 32, 3) and not empty.any()
     with pytest.raises(ValueError, match="Shapes do not match"):
         draw_tracks(frames, tracks[:2], vis)
     for name in ("tracks.gif", "tracks.mp4"):

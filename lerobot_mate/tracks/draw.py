@@ -10,6 +10,8 @@ import numpy as np
 
 def track_colors(n_points: int) -> np.ndarray:
     """One distinct RGB colour per point, (P, 3) uint8, stable across frames."""
+    if n_points == 0:  # a frame where no point is visible (OpenCV refuses an empty image)
+        return np.zeros((0, 3), np.uint8)
     hues = (np.arange(n_points) * 180 / max(n_points, 1)).astype(np.uint8)
     hsv = np.stack([hues, np.full_like(hues, 255), np.full_like(hues, 255)], axis=-1)[None]
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0]

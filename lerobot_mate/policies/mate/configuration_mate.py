@@ -52,6 +52,12 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
         track_cache_max_frames: most frames the cache holds; later ones are predicted at every step. A
             frame takes cameras x ``num_track_ts`` x points x 2 floats: 8 KiB with two cameras at ATM's
             sizes, so the default 100_000 frames bound it to ~0.8 GiB.
+        use_robot_state: false leaves ``observation.state`` out of the inputs (the policy then reads its cameras
+            and ``observation.environment_state``). Where the robot's own joint positions predict the next
+            joint targets almost perfectly, behaviour cloning learns to continue the current motion and ignores
+            what should start it (the "copycat" problem): in table tennis the swing must be timed from the
+            ball, and a policy without the joint state returns far more serves
+            (``benchmarks/MEASUREMENTS.md``, table tennis).
         n_obs_steps: history window of the temporal transformer (ATM: 10).
         chunk_size: actions predicted per step; n_action_steps: how many of them are executed before
             the policy is queried again (ATM: 1 and 1; ACT-style chunking with larger values).
@@ -76,6 +82,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     query_grid: int = 4
     cache_track_predictions: bool = True
     track_cache_max_frames: int = 100_000
+    use_robot_state: bool = True
 
     n_obs_steps: int = 10
     chunk_size: int = 1
@@ -146,13 +153,13 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
         return 2 * self.query_grid**2
 
     def validate_features(self) -> None:
-        """Keeps the cameras, ``observation.state`` and ``observation.environment_state`` as inputs (a dataset's
-        track labels are not policy
-        inputs: the frozen model predicts tracks) and checks them against the trajectory model."""
+        """Keeps the cameras, ``observation.state`` (unless ``use_robot_state`` is false) and
+        ``observation.environment_state`` as inputs (a dataset's track labels are not policy inputs: the frozen
+        model predicts tracks) and checks them against the trajectory model."""
         self.input_features = {
             key: feature
             for key, feature in self.input_features.items()
-            if feature.type in (FeatureType.VISUAL, FeatureType.ENV) or key == OBS_STATE
+            if feature.type in (FeatureType.VISUAL, FeatureType.ENV) or (key == OBS_STATE and self.use_robot_state)
         }
         if not self.image_features:
             raise ValueError("`mate` needs at least one camera feature (`observation.image` or `observation.images.*`).")
