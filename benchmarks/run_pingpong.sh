@@ -81,3 +81,5 @@ for demos in "${demo_counts[@]}"; do
     done
     wait
 done
+$bin/python scripts/collect_pingpong_runs.py --runs "$out"
+$bin/python scripts/report_benchmark.py
