@@ -28,13 +28,20 @@ def steps_to_success(success: torch.Tensor) -> list[int | None]:
 
 
 class FirstOutcomes:
-    """Wraps a vector env's ``step`` to keep each env's first episode-end ``outcome`` (None until it ends or
-    where the env reports none); LeRobot's rollout keeps only ``is_success``."""
+    """While entered, wraps a vector env's ``step`` to keep each env's first episode-end ``outcome`` (None until
+    it ends or where the env reports none); LeRobot's rollout keeps only ``is_success``."""
 
     def __init__(self, env):
+        self.env = env
         self.outcomes: list[str | None] = [None] * env.num_envs
         self._step = env.step
-        env.step = self.step
+
+    def __enter__(self) -> "FirstOutcomes":
+        self.env.step = self.step
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.env.step = self._step
 
     def step(self, action):
         result = self._step(action)
@@ -55,11 +62,8 @@ def main() -> None:
     rollout = lerobot_eval.rollout
 
     def recording_rollout(env, *args, **kwargs):
-        first = FirstOutcomes(env)
-        try:
+        with FirstOutcomes(env) as first:
             data = rollout(env, *args, **kwargs)
-        finally:
-            env.step = first._step
         steps.extend(steps_to_success(data["success"]))
         outcomes.extend(first.outcomes)
         return data

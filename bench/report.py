@@ -7,6 +7,7 @@ per-episode results are the old protocol (5 episodes on seeds tied to the traini
 matched Table 2 presets) and are labelled so.
 """
 
+import collections
 import json
 from pathlib import Path
 
@@ -218,52 +219,57 @@ def _power(cells: list[dict]) -> list[str]:
             "variance dominates, so more seeds, not more episodes, is what resolves it.", ""]  # fmt: skip
 
 
-def _serve_rate(returned: list[int]) -> "stats.Estimate":
-    """Return rate over one run's serves with its bootstrap interval."""
-    _, rate = stats.estimate(np.asarray(returned, dtype=float)[None, None, :])
+def _return_rate(successes: list[list[int]]) -> "stats.Estimate":
+    """Return rate over the serves of one or more training seeds (one list of 0/1 per seed), with its interval."""
+    _, rate = stats.estimate(np.asarray(successes, dtype=float)[:, None, :])
     return rate
 
 
-def _misses(outcomes: list[str]) -> str:
+def _misses(counts: dict[str, int]) -> str:
+    """The miss-class columns of a table-tennis row from its outcome counts."""
     from lerobot_mate.envs.pingpong.outcomes import MISSES
 
-    return " | ".join(str(sum(o == name for o in outcomes)) for name in MISSES)
+    return " | ".join(str(counts.get(name, 0)) for name in MISSES)
 
 
 def pingpong_section(runs: dict, probe: dict | None = None, expert: dict | None = None) -> list[str]:
     """The table-tennis recipe (``benchmarks/run_pingpong.sh``, collected by ``scripts/collect_pingpong_runs.py``):
     return rates on the same 100 serves with bootstrap intervals, miss classes, the paired difference of the
     MATE-guided and dense-guided policies, the trajectory models' held-out track error and the probe rows."""
+    policies = runs["policies"]
+    serves = "seeded serves"
+    if policies:
+        start, count = policies[0]["eval_seed_start"], len(policies[0]["success"])
+        serves = f"the same {count} seeded serves (seeds {start}-{start + count - 1})"
     out = ["## Table tennis on the ball tracker (`benchmarks/run_pingpong.sh`)", "",
            "`mate` policies trained by `lerobot-train` on expert returns seen through the 64 px `front` camera "
            "zoomed 2x on the hitting zone plus the simulated ball tracker (`observation.environment_state`), without "
            "the joint state (`use_robot_state=false`), a 5-step history and 10-step action chunks executed 5 at a "
-           "time; evaluated by `lerobot-eval --env.type=pingpong` on the same 100 seeded serves (seeds "
-           "100000-100099). Intervals: 95% bootstrap over serves (and training seeds where there are several).", "",
+           f"time; evaluated by `lerobot-eval --env.type=pingpong` on {serves}. Intervals: 95% bootstrap over serves "
+           "(and training seeds where there are several).", "",
            "| policy | demos | seeds | return rate % [95% interval] | no_contact | net | long | wide | stage-2 min |",
            "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     if expert is not None:
-        serves = expert["serves"]
-        out.append(f"| scripted expert (seeds {expert['seed']}-{expert['seed'] + len(serves) - 1}) | - | - | "
-                   f"{_serve_rate([int(s['returned']) for s in serves])} | "
-                   f"{_misses([s['outcome'] for s in serves])} | - |")  # fmt: skip
+        played = expert["serves"]
+        out.append(f"| scripted expert (seeds {expert['seed']}-{expert['seed'] + len(played) - 1}) | - | - | "
+                   f"{_return_rate([[int(s['returned']) for s in played]])} | {_misses(expert['outcomes'])} | - |")  # fmt: skip
     groups: dict[tuple[str, int], list[dict]] = {}
-    for run in runs["policies"]:
+    for run in policies:
         groups.setdefault((run["track_model"], run["demos"]), []).append(run)
     for (track_model, demos), group in sorted(groups.items()):
-        x = np.asarray([run["success"] for run in group], dtype=float)[:, None, :]
-        _, rate = stats.estimate(x)
         minutes = np.mean([run["train_seconds"] for run in group]) / 60
-        out.append(f"| `mate`, {track_model} trajectory model | {demos} | {len(group)} | {rate} | "
-                   f"{_misses([o for run in group for o in run['outcomes']])} | {minutes:.0f} |")  # fmt: skip
+        counts = collections.Counter(o for run in group for o in run["outcomes"])
+        out.append(f"| `mate`, {track_model} trajectory model | {demos} | {len(group)} | "
+                   f"{_return_rate([run['success'] for run in group])} | {_misses(counts)} | {minutes:.0f} |")  # fmt: skip
     out.append("")
     for demos in sorted({demos for _, demos in groups}):
         mate, base = groups.get(("mate", demos)), groups.get(("baseline", demos))
         if not mate or not base:
             continue
-        seeds = sorted({r["seed"] for r in mate} & {r["seed"] for r in base})
-        pick = lambda group: np.asarray([next(r["success"] for r in group if r["seed"] == s) for s in seeds], float)  # noqa: E731
-        d = stats.compare(pick(mate)[:, None, :], pick(base)[:, None, :], ">", paired=True)
+        mate, base = ({r["seed"]: r["success"] for r in group} for group in (mate, base))
+        seeds = sorted(mate.keys() & base.keys())
+        d = stats.compare(*(np.asarray([group[s] for s in seeds], float)[:, None, :] for group in (mate, base)), ">",
+                          paired=True)  # fmt: skip
         out.append(f"- MATE-guided > dense-guided ({demos} demos): **{d.verdict}** (mate - baseline = "
                    f"{d.difference.mean:+.1f} points, 95% interval [{d.difference.low:+.1f}, {d.difference.high:+.1f}]; "
                    f"{len(seeds)} seed(s) x {d.episodes} serves, paired).")  # fmt: skip
@@ -283,10 +289,8 @@ def pingpong_section(runs: dict, probe: dict | None = None, expert: dict | None 
                 "| probe row | demos | return rate % [95% interval] | no_contact | net | long | wide | train CPU-s |",
                 "|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for row in probe["rows"]:
-            o = row["outcomes"]
             out.append(f"| {row['name']} | {row['demos']} | {row['return_rate']:.0f} [{row['interval'][0]:.0f}, "
-                       f"{row['interval'][1]:.0f}] | {o['no_contact']} | {o['net']} | {o['long']} | {o['wide']} | "
-                       f"{row['train_cpu_seconds']:.0f} |")  # fmt: skip
+                       f"{row['interval'][1]:.0f}] | {_misses(row['outcomes'])} | {row['train_cpu_seconds']:.0f} |")  # fmt: skip
         out += ["", f"- command: `{probe['command']}`"]
     return [*out, ""]
 

@@ -109,7 +109,7 @@ def test_pingpong_section_reports_rates_misses_and_the_paired_verdict():
     """Two policies on the same 100 serves: 80 vs 50 returns, the misses counted per class."""
     def run(track_model, returned, miss):
         outcomes = ["returned"] * returned + [miss] * (100 - returned)
-        return {"track_model": track_model, "demos": 400, "seed": 0, "train_seconds": 600.0,
+        return {"track_model": track_model, "demos": 400, "seed": 0, "train_seconds": 600.0, "eval_seed_start": 0,
                 "success": [int(o == "returned") for o in outcomes], "outcomes": outcomes}  # fmt: skip
 
     runs = {"policies": [run("mate", 80, "net"), run("baseline", 50, "no_contact")], "track_models": {}}
