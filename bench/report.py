@@ -232,6 +232,15 @@ def _misses(counts: dict[str, int]) -> str:
     return " | ".join(str(counts.get(name, 0)) for name in MISSES)
 
 
+def _pingpong_recipe(run: dict) -> str:
+    """What tells two table-tennis training recipes apart: frames encoded per sample, stem width, steps, dropout."""
+    policy = run["policy"]
+    window = policy["n_obs_steps"]
+    frames = policy["n_image_steps"] or window
+    seen = "every step's frame" if frames == window else f"newest {frames} frame(s)"
+    return f"{seen} of {window}, stem {policy['stem_channels']}, {run['steps']} steps, dropout {policy['dropout']:g}"
+
+
 def pingpong_section(runs: dict, probe: dict | None = None, expert: dict | None = None) -> list[str]:
     """The table-tennis recipe (``benchmarks/run_pingpong.sh``, collected by ``scripts/collect_pingpong_runs.py``):
     return rates on the same 100 serves with bootstrap intervals, miss classes, the paired difference of the
@@ -244,54 +253,56 @@ def pingpong_section(runs: dict, probe: dict | None = None, expert: dict | None 
     out = ["## Table tennis on the ball tracker (`benchmarks/run_pingpong.sh`)", "",
            "`mate` policies trained by `lerobot-train` on expert returns seen through the 64 px `front` camera "
            "zoomed 2x on the hitting zone plus the simulated ball tracker (`observation.environment_state`), without "
-           "the joint state (`use_robot_state=false`), a 5-step history and 10-step action chunks executed 5 at a "
-           f"time; evaluated by `lerobot-eval --env.type=pingpong` on {serves}. Intervals: 95% bootstrap over serves "
-           "(and training seeds where there are several).", "",
-           "| policy | demos | seeds | return rate % [95% interval] | no_contact | net | long | wide | stage-2 min |",
-           "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+           "the joint state (`use_robot_state=false`), a 5-step history of the tracker and 10-step action chunks "
+           f"executed 5 at a time; evaluated by `lerobot-eval --env.type=pingpong` on {serves}. Recipe: the frames "
+           "each training sample encodes, the patch encoder's stem channels, the training steps (batch 64) and "
+           "dropout. Intervals: 95% bootstrap over serves (and training seeds where there are several).", "",
+           "| policy | recipe | demos | seeds | return rate % [95% interval] | no_contact | net | long | wide | "
+           "stage-2 min |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     if expert is not None:
         played = expert["serves"]
-        out.append(f"| scripted expert (seeds {expert['seed']}-{expert['seed'] + len(played) - 1}) | - | - | "
+        out.append(f"| scripted expert (seeds {expert['seed']}-{expert['seed'] + len(played) - 1}) | - | - | - | "
                    f"{_return_rate([[int(s['returned']) for s in played]])} | {_misses(expert['outcomes'])} | - |")  # fmt: skip
-    groups: dict[tuple[str, int], list[dict]] = {}
+    groups: dict[tuple[str, str, int], list[dict]] = {}
     for run in policies:
-        groups.setdefault((run["track_model"], run["demos"]), []).append(run)
-    for (track_model, demos), group in sorted(groups.items()):
+        groups.setdefault((_pingpong_recipe(run), run["track_model"], run["demos"]), []).append(run)
+    for (recipe, track_model, demos), group in sorted(groups.items()):
         minutes = np.mean([run["train_seconds"] for run in group]) / 60
         counts = collections.Counter(o for run in group for o in run["outcomes"])
-        out.append(f"| `mate`, {track_model} trajectory model | {demos} | {len(group)} | "
+        out.append(f"| `mate`, {track_model} trajectory model | {recipe} | {demos} | {len(group)} | "
                    f"{_return_rate([run['success'] for run in group])} | {_misses(counts)} | {minutes:.0f} |")  # fmt: skip
     out.append("")
-    for demos in sorted({demos for _, demos in groups}):
-        mate, base = groups.get(("mate", demos)), groups.get(("baseline", demos))
+    for recipe, demos in sorted({(recipe, demos) for recipe, _, demos in groups}):
+        mate, base = groups.get((recipe, "mate", demos)), groups.get((recipe, "baseline", demos))
         if not mate or not base:
             continue
         mate, base = ({r["seed"]: r["success"] for r in group} for group in (mate, base))
         seeds = sorted(mate.keys() & base.keys())
         d = stats.compare(*(np.asarray([group[s] for s in seeds], float)[:, None, :] for group in (mate, base)), ">",
                           paired=True)  # fmt: skip
-        out.append(f"- MATE-guided > dense-guided ({demos} demos): **{d.verdict}** (mate - baseline = "
+        out.append(f"- MATE-guided > dense-guided ({recipe}, {demos} demos): **{d.verdict}** (mate - baseline = "
                    f"{d.difference.mean:+.1f} points, 95% interval [{d.difference.low:+.1f}, {d.difference.high:+.1f}]; "
                    f"{len(seeds)} seed(s) x {d.episodes} serves, paired).")  # fmt: skip
     if runs.get("track_models"):
         out += ["", "Trajectory models (LK labels of the action-free videos), error against the simulator's ball and "
                 "paddle tracks on 10 held-out videos (`scripts/eval_track_model.py`):", "",
-                "| trajectory model | median px | p90 px | zero motion: median / p90 px | training min |",
-                "|---|---|---|---|---|"]  # fmt: skip
-        for name, model in runs["track_models"].items():
+                "| trajectory model | seed | median px | p90 px | zero motion: median / p90 px | training min |",
+                "|---|---|---|---|---|---|"]  # fmt: skip
+        for model in runs["track_models"]:
             error = model["track_error"]["accuracy"]["all"]
-            out.append(f"| {name} | {error['median_px']:.2f} | {error['p90_px']:.2f} | "
+            out.append(f"| {model['name']} | {model['seed']} | {error['median_px']:.2f} | {error['p90_px']:.2f} | "
                        f"{error['zero_motion_median_px']:.2f} / {error['zero_motion_p90_px']:.2f} | "
                        f"{model['train_seconds'] / 60:.0f} |")  # fmt: skip
     if probe is not None:
         out += ["", "What the observations carry, without cameras (`scripts/probe_pingpong_observations.py`: an MLP "
-                f"from the tracker window to 10-step chunks, {probe['steps']} steps of batch 256, 100 serves each):", "",
-                "| probe row | demos | return rate % [95% interval] | no_contact | net | long | wide | train CPU-s |",
-                "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-        for row in probe["rows"]:
-            out.append(f"| {row['name']} | {row['demos']} | {row['return_rate']:.0f} [{row['interval'][0]:.0f}, "
-                       f"{row['interval'][1]:.0f}] | {_misses(row['outcomes'])} | {row['train_cpu_seconds']:.0f} |")  # fmt: skip
-        out += ["", f"- command: `{probe['command']}`"]
+                "from the tracker window to 10-step chunks, trained for the given steps of batch 256, 100 serves each):",
+                "", "| probe row | demos | steps | return rate % [95% interval] | no_contact | net | long | wide | "
+                "train CPU-s |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for row in sorted(probe["rows"], key=lambda row: row["steps"]):
+            out.append(f"| {row['name']} | {row['demos']} | {row['steps']} | {row['return_rate']:.0f} "
+                       f"[{row['interval'][0]:.0f}, {row['interval'][1]:.0f}] | {_misses(row['outcomes'])} | "
+                       f"{row['train_cpu_seconds']:.0f} |")  # fmt: skip
+        out += [""] + [f"- command: `{command}`" for command in probe["commands"]]
     return [*out, ""]
 
 

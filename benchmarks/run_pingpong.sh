@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Table tennis, the tracker-observation recipe of benchmarks/RESULTS.md: record expert returns (64 px `front`
 # camera zoomed 2x on the hitting zone + the simulated ball tracker), label the action-free videos (LK), train
-# the dense (`baseline`) and MATE trajectory models, then one `mate` policy per trajectory model and demo count,
-# and evaluate each on 100 seeded serves with `lerobot-eval`. Two runs side by side, one torch thread each.
+# the dense (`baseline`) and MATE trajectory models of the seed, then one `mate` policy per trajectory model and
+# demo count, and evaluate each on 100 seeded serves with `lerobot-eval`. Two runs side by side, one torch thread
+# each. The recorded data is shared by all seeds.
 # Resumable: every step whose output exists is skipped. Usage: benchmarks/run_pingpong.sh [SEED] [DEMOS...]
 # Logs and runs: outputs/pingpong/
 set -euo pipefail
@@ -23,12 +24,16 @@ track_flags=(--policy.track_transformer.image_size=64 --policy.track_transformer
              --policy.track_transformer.heads=4 --policy.track_transformer.dim_head=16
              --policy.track_transformer.ffn_hidden_dim=256)
 # The table-tennis settings of the policy (benchmarks/MEASUREMENTS.md, table tennis): no joint state (copycat),
-# a 5-step history of the ball tracker, 10-step action chunks executed 5 at a time.
-policy_flags=(--policy.use_robot_state=false --policy.n_obs_steps=5 --policy.chunk_size=10 --policy.n_action_steps=5
-              --policy.image_size=64 --policy.patch_size=16 --policy.spatial_dim=64 --policy.spatial_depth=1
+# a 5-step history of the ball tracker of which only the newest step's frame is encoded (by a 32-channel stem),
+# 10-step action chunks executed 5 at a time, no dropout, 12000 steps (~70 min each, two side by side; the probe:
+# epochs are what the return rate needs).
+policy_flags=(--policy.use_robot_state=false --policy.n_obs_steps=5 --policy.n_image_steps=1 --policy.dropout=0
+              --policy.chunk_size=10 --policy.n_action_steps=5
+              --policy.image_size=64 --policy.patch_size=16 --policy.stem_channels=32 --policy.spatial_dim=64
+              --policy.spatial_depth=1
               --policy.spatial_heads=4 --policy.spatial_ffn_dim=128 --policy.temporal_dim=64
               --policy.temporal_depth=2 --policy.temporal_heads=4 --policy.head_hidden_dim=512
-              --policy.optimizer_lr=1e-3 --policy.scheduler_decay_steps=${POLICY_STEPS:-3000})
+              --policy.optimizer_lr=1e-3 --policy.scheduler_decay_steps=${POLICY_STEPS:-12000})
 
 if [ ! -f "$data/pp_demos/meta/info.json" ]; then
     $bin/python scripts/make_pingpong_dataset.py --root="$data" --name=pp --n_demos=400 --n_videos=100 \
@@ -56,15 +61,15 @@ train() {  # train TYPE DATASET OUTPUT STEPS BATCH FLAGS...: skipped once its la
 }
 
 for preset in baseline mate; do
-    train mate_track "$data/pp_videos_tracks" "$out/track_$preset" "${TRACK_STEPS:-1500}" 32 \
+    train mate_track "$data/pp_videos_tracks" "$out/track_${preset}_s$seed" "${TRACK_STEPS:-1500}" 32 \
         --config_path="lerobot_mate/presets/$preset.json" "${track_flags[@]}" &
 done
 wait
 for preset in baseline mate; do
-    [ -f "$out/track_$preset/track_error.json" ] || $bin/python scripts/eval_track_model.py \
-        --policy.path="$out/track_$preset/checkpoints/last/pretrained_model" \
-        --dataset.root="$data/pp_heldout_videos" --output="$out/track_$preset/track_error.json" \
-        --plot="$out/track_$preset/track_error.png" >"$out/track_$preset/track_error.log" 2>&1
+    track=$out/track_${preset}_s$seed
+    [ -f "$track/track_error.json" ] || $bin/python scripts/eval_track_model.py \
+        --policy.path="$track/checkpoints/last/pretrained_model" --dataset.root="$data/pp_heldout_videos" \
+        --output="$track/track_error.json" --plot="$track/track_error.png" >"$track/track_error.log" 2>&1
 done
 
 for demos in "${demo_counts[@]}"; do
@@ -72,8 +77,9 @@ for demos in "${demo_counts[@]}"; do
     for preset in baseline mate; do
         run=$out/policy_${preset}_d${demos}_s$seed
         (
-            train mate "$data/pp_demos" "$run" "${POLICY_STEPS:-3000}" 64 --dataset.episodes="$episodes" \
-                --policy.track_model_path="$out/track_$preset/checkpoints/last/pretrained_model" "${policy_flags[@]}"
+            train mate "$data/pp_demos" "$run" "${POLICY_STEPS:-12000}" 64 --dataset.episodes="$episodes" \
+                --policy.track_model_path="$out/track_${preset}_s$seed/checkpoints/last/pretrained_model" \
+                "${policy_flags[@]}"
             [ -f "$run/eval/eval_info.json" ] || $bin/python bench/eval_episodes.py \
                 --policy.path="$run/checkpoints/last/pretrained_model" --output_dir="$run/eval" \
                 --eval.n_episodes=100 --eval.batch_size=10 --seed=100000 "${env_flags[@]}" >"$run/eval.log" 2>&1

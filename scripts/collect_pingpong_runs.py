@@ -1,19 +1,32 @@
 """Gather the finished runs of ``benchmarks/run_pingpong.sh`` into one JSON for the report.
 
-    python scripts/collect_pingpong_runs.py [--runs outputs/pingpong] [--out benchmarks/pingpong_policy.json]
+    python scripts/collect_pingpong_runs.py [--runs outputs/pingpong ...] [--out benchmarks/pingpong_policy.json]
 
 Per policy run ``policy_<trajectory model>_d<demos>_s<seed>``: each serve's return (0/1) and miss class on
-the evaluation seeds, the stage-2 training wall time and the flags it was trained with; per trajectory model:
-its training wall time and held-out track error. ``scripts/report_benchmark.py`` renders it.
+the evaluation seeds, the stage-2 training wall time and the settings it was trained with (runs of several
+recipes, e.g. an earlier one kept in another ``--runs`` folder, are told apart by these); per trajectory model
+``track_<name>_s<seed>``: its training wall time and held-out track error. ``scripts/report_benchmark.py``
+renders it.
 """
 
 import argparse
+import dataclasses
 import json
 import re
+import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from lerobot_mate.policies.mate.configuration_mate import MATEConfig  # noqa: E402
 
 EVAL_SEED_START = 100_000  # benchmarks/run_pingpong.sh evaluates every policy on serves 100000-100099
 RUN_NAME = re.compile(r"policy_(?P<track_model>\w+?)_d(?P<demos>\d+)_s(?P<seed>\d+)$")
+TRACK_RUN_NAME = re.compile(r"track_(?P<name>\w+?)_s(?P<seed>\d+)$")
+POLICY_SETTINGS = ("use_robot_state", "n_obs_steps", "n_image_steps", "chunk_size", "n_action_steps", "image_size",
+                   "stem_channels", "spatial_depth", "temporal_depth", "dropout", "optimizer_lr")  # fmt: skip
+# A setting newer than a run's checkpoint: the default, which is what the older version did.
+DEFAULTS = {field.name: field.default for field in dataclasses.fields(MATEConfig)}
 
 
 def wall_seconds(time_file: Path) -> float | None:
@@ -24,9 +37,10 @@ def wall_seconds(time_file: Path) -> float | None:
     return float(match.group(1)) if match else None
 
 
-def collect(runs: Path) -> dict:
+def collect(folders: list[Path]) -> dict:
     policies = []
-    for run in sorted(p for p in runs.iterdir() if p.is_dir() and RUN_NAME.match(p.name)):
+    runs = sorted(p for folder in folders for p in folder.iterdir() if p.is_dir() and RUN_NAME.match(p.name))
+    for run in runs:
         info = run / "eval" / "eval_info.json"
         outcomes_file = run / "eval" / "episode_outcomes.json"
         if not info.is_file() or not outcomes_file.is_file():
@@ -41,20 +55,22 @@ def collect(runs: Path) -> dict:
             "eval_seed_start": EVAL_SEED_START,
             "train_seconds": wall_seconds(run.parent / f"{run.name}.time"),
             "steps": config["steps"], "batch_size": config["batch_size"],
-            "policy": {k: policy[k] for k in ("use_robot_state", "n_obs_steps", "chunk_size", "n_action_steps",
-                                              "image_size", "spatial_depth", "temporal_depth", "optimizer_lr")},
+            "policy": {k: policy.get(k, DEFAULTS[k]) for k in POLICY_SETTINGS},
         })  # fmt: skip
-    track_models = {}
-    for track in sorted(runs.glob("track_*/track_error.json")):
-        name = track.parent.name.removeprefix("track_")
-        error = json.loads(track.read_text())
-        track_models[name] = {"train_seconds": wall_seconds(runs / f"track_{name}.time"), "track_error": error}
+    track_models = []
+    for folder in folders:
+        for track in sorted(p for p in folder.iterdir() if TRACK_RUN_NAME.match(p.name)):
+            error_file = track / "track_error.json"
+            if error_file.is_file():
+                name, seed = TRACK_RUN_NAME.match(track.name).group("name", "seed")
+                track_models.append({"name": name, "seed": int(seed), "track_error": json.loads(error_file.read_text()),
+                                     "train_seconds": wall_seconds(folder / f"{track.name}.time")})  # fmt: skip
     return {"policies": policies, "track_models": track_models}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--runs", type=Path, default=Path("outputs/pingpong"))
+    parser.add_argument("--runs", type=Path, nargs="+", default=[Path("outputs/pingpong")], help="folders of runs")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/pingpong_policy.json"))
     args = parser.parse_args()
     collected = collect(args.runs)

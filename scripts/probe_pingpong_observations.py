@@ -6,7 +6,8 @@ Records expert returns on the ball-tracker observation (no rendering: ~0.25 s pe
 probe row trains a small MLP from a window of ``environment_state`` (optionally with the joint positions
 ``agent_pos``) to a chunk of joint targets and plays it on seeded serves that no demo used. Rows differ in
 one setting each: the joint state as an input, the length of the ball-tracker history, the demo count. It
-prints the return rate (95% bootstrap interval over serves) and the miss breakdown per row. The probe is no
+prints the return rate (95% bootstrap interval over serves) and the miss breakdown per row; ``--output`` adds
+the rows to the JSON, replacing earlier rows of the same name and training steps. The probe is no
 policy of this package: it tells which inputs and how many demos the ``mate`` policy's table-tennis recipe
 needs, at a few CPU-minutes per row instead of an hour.
 """
@@ -50,6 +51,7 @@ ROWS = (
     ProbeRow("ball, 10 steps", 400, 10, False),
     ProbeRow("ball, 5 steps", 400, 5, False),
     ProbeRow("ball, 2 steps", 400, 2, False),
+    ProbeRow("ball, 5 steps, 1000 demos", 1000, 5, False),
     ProbeRow("ball, 5 steps, 200 demos", 200, 5, False),
     ProbeRow("ball, 5 steps, 50 demos", 50, 5, False),
     ProbeRow("ball, 5 steps, 10 demos", 10, 5, False),
@@ -174,15 +176,22 @@ def main() -> None:
         misses = " | ".join(str(counts.get(name, 0)) for name in MISSES)
         print(f"| {row.name} | {rate.mean:.0f}% [{rate.low:.0f}, {rate.high:.0f}] | {misses} | {cpu_seconds:.0f} |",
               flush=True)  # fmt: skip
-        results.append({**asdict(row), "return_rate": round(rate.mean, 1),
+        results.append({**asdict(row), "steps": args.steps, "return_rate": round(rate.mean, 1),
                         "interval": [round(rate.low, 1), round(rate.high, 1)], "n_serves": args.n_serves,
                         "outcomes": {name: counts.get(name, 0) for name in OUTCOMES},
                         "train_cpu_seconds": round(cpu_seconds, 1)})  # fmt: skip
     if args.output is not None:
-        args.output.parent.mkdir(parents=True, exist_ok=True)
-        command = "scripts/probe_pingpong_observations.py " + " ".join(sys.argv[1:])
-        args.output.write_text(json.dumps({"command": command, "steps": args.steps, "rows": results}, indent=2) + "\n")
-        print(f"wrote {args.output}")
+        write_rows(args.output, results, "scripts/probe_pingpong_observations.py " + " ".join(sys.argv[1:]))
+
+
+def write_rows(output: Path, rows: list[dict], command: str) -> None:
+    """Adds ``rows`` to the JSON at ``output``; a row of the same name and steps is replaced."""
+    earlier = json.loads(output.read_text()) if output.is_file() else {"commands": [], "rows": []}
+    new = {(row["name"], row["steps"]) for row in rows}
+    kept = [row for row in earlier["rows"] if (row["name"], row["steps"]) not in new]
+    output.parent.mkdir(parents=True, exist_ok=True)
+    output.write_text(json.dumps({"commands": [*earlier["commands"], command], "rows": kept + rows}, indent=2) + "\n")
+    print(f"wrote {len(rows)} rows to {output}")
 
 
 if __name__ == "__main__":

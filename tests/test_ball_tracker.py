@@ -212,7 +212,8 @@ def test_lerobot_train_and_eval_on_the_tracker_observation(tmp_path):
         [
             str(BIN / "lerobot-train"), "--policy.type=mate", "--policy.use_tracks=false", "--policy.device=cpu",
             "--policy.push_to_hub=false", "--policy.image_size=32", "--policy.patch_size=8",
-            "--policy.n_obs_steps=2", "--policy.use_robot_state=false", "--policy.chunk_size=4",
+            "--policy.n_obs_steps=2", "--policy.n_image_steps=1", "--policy.stem_channels=16",
+            "--policy.use_robot_state=false", "--policy.chunk_size=4",
             "--policy.n_action_steps=2", "--dataset.repo_id=local/pp_demos", f"--dataset.root={demos.root}",
             f"--output_dir={run}", "--steps=2", "--batch_size=2", "--num_workers=0", "--save_freq=2",
             "--wandb.enable=false",
@@ -234,6 +235,7 @@ def test_lerobot_train_and_eval_on_the_tracker_observation(tmp_path):
     saved = json.loads((checkpoint / "config.json").read_text())
     assert "observation.state" not in saved["input_features"]
     assert "observation.environment_state" in saved["input_features"]
+    assert (saved["n_image_steps"], saved["stem_channels"]) == (1, 16)  # the table-tennis recipe's layout
     # the benchmark's evaluation keeps each episode's miss class
     episodes = tmp_path / "episodes"
     evaluation = subprocess.run(

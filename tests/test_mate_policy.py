@@ -198,6 +198,49 @@ def test_without_robot_state_the_joint_positions_are_not_an_input():
     assert not torch.equal(first, policy.select_action({**obs, OBS_ENV_STATE: torch.full((1, 7), 3.0)}))
 
 
+def test_n_image_steps_sees_only_the_newest_frames_and_training_matches_inference(tmp_path):
+    """`n_image_steps=1`: older steps bring their state only (their frames change nothing, their state does),
+    and the training loss is zero when the target is the chunk `predict_action_chunk` gave for the same window."""
+    policy = make_policy(save_track_model(tmp_path / "track"), n_image_steps=1, chunk_size=2, n_action_steps=2,
+                         dropout=0.0, augment_shift=0, stem_channels=16)  # fmt: skip
+    assert policy.model.image_encoders[0].stem[0].out_channels == 16
+    h, camera = policy.config.n_obs_steps, next(iter(policy.config.image_features))
+    steps = [observation(policy, seed=i) for i in range(h)]
+    text = steps[0][OBS_LANGUAGE_EMBEDDING]
+    for obs in steps[:-1]:
+        policy.predict_action_chunk({**obs, OBS_LANGUAGE_EMBEDDING: text})
+    chunk = policy.predict_action_chunk({**steps[-1], OBS_LANGUAGE_EMBEDDING: text})  # (1, C, A)
+
+    batch = {
+        camera: torch.cat([obs[camera] for obs in steps])[None],
+        OBS_STATE: torch.cat([obs[OBS_STATE] for obs in steps])[None],
+        OBS_LANGUAGE_EMBEDDING: text,
+        ACTION: torch.cat([torch.zeros(1, h - 1, 2), chunk], dim=1),
+        f"{ACTION}_is_pad": torch.zeros(1, h + 1, dtype=torch.bool),
+        "index": torch.tensor([10]),
+    }
+    loss, _ = policy.train()(batch)
+    assert loss.item() < 1e-10
+    older_frames = batch[camera].clone()
+    older_frames[:, :-1] = torch.rand_like(older_frames[:, :-1])
+    assert torch.equal(policy(batch | {camera: older_frames})[0], loss)
+    older_state = batch[OBS_STATE].clone()
+    older_state[:, 0] += 3.0
+    assert policy(batch | {OBS_STATE: older_state})[0].item() > 1e-6
+
+
+def test_n_image_steps_and_stem_channels_are_checked():
+    inputs, outputs = policy_features()
+    with pytest.raises(ValueError, match="n_image_steps"):
+        MATEConfig(n_obs_steps=3, n_image_steps=4)
+    with pytest.raises(ValueError, match="stem_channels"):
+        MATEConfig(stem_channels=12)
+    config = MATEConfig(device="cpu", input_features=inputs, output_features=outputs, use_tracks=False,
+                        use_robot_state=False, n_image_steps=1, **POLICY)  # fmt: skip
+    with pytest.raises(ValueError, match="older steps without any input"):
+        MATEPolicy(config)
+
+
 def test_default_config_builds_but_training_without_track_model_is_a_clear_error():
     inputs, outputs = policy_features()
     policy = MATEPolicy(MATEConfig(device="cpu", input_features=inputs, output_features=outputs))

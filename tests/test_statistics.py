@@ -106,14 +106,24 @@ def test_report_prints_paired_verdicts_with_intervals_from_per_episode_cells():
 
 
 def test_pingpong_section_reports_rates_misses_and_the_paired_verdict():
-    """Two policies on the same 100 serves: 80 vs 50 returns, the misses counted per class."""
-    def run(track_model, returned, miss):
+    """Two policies on the same 100 serves: 80 vs 50 returns, the misses counted per class; an earlier recipe's
+    pair (40 vs 50, the same first serves returned) is its own rows and verdict."""
+    def run(track_model, returned, miss, recipe):
         outcomes = ["returned"] * returned + [miss] * (100 - returned)
         return {"track_model": track_model, "demos": 400, "seed": 0, "train_seconds": 600.0, "eval_seed_start": 0,
-                "success": [int(o == "returned") for o in outcomes], "outcomes": outcomes}  # fmt: skip
+                "success": [int(o == "returned") for o in outcomes], "outcomes": outcomes, **recipe}  # fmt: skip
 
-    runs = {"policies": [run("mate", 80, "net"), run("baseline", 50, "no_contact")], "track_models": {}}
+    newest = {"steps": 6000, "policy": {"n_obs_steps": 5, "n_image_steps": 1, "stem_channels": 32, "dropout": 0.0}}
+    earlier = {"steps": 3000, "policy": {"n_obs_steps": 5, "n_image_steps": None, "stem_channels": 64, "dropout": 0.1}}
+    runs = {"policies": [run("mate", 80, "net", newest), run("baseline", 50, "no_contact", newest),
+                         run("mate", 40, "wide", earlier), run("baseline", 50, "wide", earlier)],
+            "track_models": []}  # fmt: skip
     lines = render_report([], pingpong={"runs": runs})
-    assert re.search(r"\| `mate`, mate trajectory model \| 400 \| 1 \| 80\.0 \[\S+, \S+\] \| 0 \| 20 \| 0 \| 0 \| 10 \|", lines)
-    assert re.search(r"\| `mate`, baseline trajectory model \| 400 \| 1 \| 50\.0 \[\S+, \S+\] \| 50 \| 0 \| 0 \| 0 \|", lines)
-    assert re.search(r"MATE-guided > dense-guided \(400 demos\): \*\*holds\*\* \(mate - baseline = \+30\.0 points", lines)
+    recipe = r"newest 1 frame\(s\) of 5, stem 32, 6000 steps, dropout 0"
+    assert re.search(rf"\| `mate`, mate trajectory model \| {recipe} \| 400 \| 1 \| 80\.0 \[\S+, \S+\] \| 0 \| 20 \| 0 \| 0 \| 10 \|", lines)
+    assert re.search(rf"\| `mate`, baseline trajectory model \| {recipe} \| 400 \| 1 \| 50\.0 \[\S+, \S+\] \| 50 \| 0 \| 0 \| 0 \|", lines)
+    assert re.search(rf"MATE-guided > dense-guided \({recipe}, 400 demos\): \*\*holds\*\* \(mate - baseline = \+30\.0 points", lines)
+    assert re.search(r"\| `mate`, mate trajectory model \| every step's frame of 5, stem 64, 3000 steps, dropout 0.1 \| 400 \| "
+                     r"1 \| 40\.0 \[\S+, \S+\] \| 0 \| 0 \| 0 \| 60 \|", lines)  # fmt: skip
+    assert re.search(r"\(every step's frame of 5, stem 64, 3000 steps, dropout 0.1, 400 demos\): \*\*reversed\*\* \(mate - "
+                     r"baseline = -10\.0 points", lines)  # fmt: skip

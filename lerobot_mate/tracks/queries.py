@@ -1,6 +1,6 @@
 """Which points to track: query sampling and the per-window choice of the stored point pool.
 
-Follows ATM's labelling (``shared/reference/method.md`` §1.1): a double grid of points plus random
+Follows ATM's labelling (Wen et al. 2024, ``scripts/preprocess_libero.py``): a double grid of points plus random
 points kept only where they move. Coordinates here are normalised, x / width and y / height in
 [0, 1], the pixel ``(i, j)`` covering ``[i, i + 1) / W x [j, j + 1) / H``.
 """

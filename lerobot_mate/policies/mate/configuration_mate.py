@@ -22,7 +22,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     predicts the tracks of a fixed grid of query points, and a spatial transformer fuses
     ``[CLS | image patches | one token per track | (language)]``. A block-causal temporal transformer
     runs over ``[action CLS | spatial summary | state]`` per step, and an MLP head reads the action
-    token together with the raw predicted track coordinates (late fusion) (method.md §1.5-1.7).
+    token together with the raw predicted track coordinates (late fusion), as ATM's ``BCViLTPolicy`` (Wen et al. 2024, ``atm/policy/vilt.py``).
 
     The fields you most likely change: ``track_model_path`` (the stage-1 run's
     ``checkpoints/last/pretrained_model``), ``use_tracks`` (false = the plain BC baseline),
@@ -59,10 +59,16 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             ball, and a policy without the joint state returns far more serves
             (``benchmarks/MEASUREMENTS.md``, table tennis).
         n_obs_steps: history window of the temporal transformer (ATM: 10).
+        n_image_steps: how many of the window's newest steps are seen through the cameras; older steps bring
+            only their state token. Each step with frames costs an image encoding per training sample, and only
+            those steps are supervised. None: every step (ATM). Where the state carries the timing (the
+            table-tennis ball tracker), 1 trains several times faster (``benchmarks/MEASUREMENTS.md``).
         chunk_size: actions predicted per step; n_action_steps: how many of them are executed before
             the policy is queried again (ATM: 1 and 1; ACT-style chunking with larger values).
         image_size: frames are resized to this square size by the pre-processor.
         patch_size: image patch size of the per-camera patch encoder.
+        stem_channels: channels of the patch encoder's 7x7 convolution stem (ATM: 64; a multiple of 8). Its
+            forward and backward pass are most of a training step on a CPU: 32 halves the step at 64 px.
         spatial_dim, spatial_depth, spatial_heads, spatial_dim_head, spatial_ffn_dim: spatial transformer.
         temporal_dim, temporal_depth, temporal_heads, temporal_dim_head, temporal_ffn_dim: temporal one.
         head_hidden_dim, head_layers: the MLP action head.
@@ -85,11 +91,13 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     use_robot_state: bool = True
 
     n_obs_steps: int = 10
+    n_image_steps: int | None = None
     chunk_size: int = 1
     n_action_steps: int = 1
 
     image_size: int = 128
     patch_size: int = 16
+    stem_channels: int = 64
     spatial_dim: int = 128
     spatial_depth: int = 7
     spatial_heads: int = 8
@@ -133,6 +141,14 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             )
         if self.n_obs_steps < 1:
             raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")
+        if self.stem_channels < 8 or self.stem_channels % 8:
+            raise ValueError(
+                f"`stem_channels` must be a positive multiple of 8 (GroupNorm's 8 groups), got {self.stem_channels}."
+            )
+        if self.n_image_steps is not None and not 1 <= self.n_image_steps <= self.n_obs_steps:
+            raise ValueError(
+                f"`n_image_steps` must be between 1 and `n_obs_steps` ({self.n_obs_steps}), got {self.n_image_steps}."
+            )
         if self.track_cache_max_frames < 1:
             raise ValueError(
                 f"`track_cache_max_frames` must be >= 1, got {self.track_cache_max_frames} "
@@ -147,6 +163,11 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             )
             self.track_model_path = self.track_model_path or self.track_model_source
             self.track_model_source = None
+
+    @property
+    def image_steps(self) -> int:
+        """Steps of the window seen through the cameras: the newest ``n_image_steps`` (default all)."""
+        return self.n_obs_steps if self.n_image_steps is None else self.n_image_steps
 
     @property
     def num_query_points(self) -> int:
@@ -165,6 +186,12 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             raise ValueError("`mate` needs at least one camera feature (`observation.image` or `observation.images.*`).")
         if self.action_feature is None:
             raise ValueError("`mate` needs an `action` output feature.")
+        if self.image_steps < self.n_obs_steps and self.robot_state_feature is None and self.env_state_feature is None:
+            raise ValueError(
+                f"`n_image_steps`={self.n_image_steps} < `n_obs_steps`={self.n_obs_steps} leaves the older steps "
+                "without any input: this policy reads no `observation.state` (or `use_robot_state` is false) and no "
+                "`observation.environment_state`. Drop `n_image_steps` or give the policy a state."
+            )
         trained_on = self.track_transformer.cameras
         if self.use_tracks and trained_on is not None:
             cameras = sorted(camera_name(key) for key in self.image_features)

@@ -1,8 +1,8 @@
 """MATE policy (stage 2): ATM's track-guided behaviour cloning with a frozen MATE trajectory model.
 
-method.md §1.5-1.7: per step and camera, a patch encoder and one token per predicted track feed a
-spatial transformer; a block-causal temporal transformer runs over the history window; an MLP head
-reads the action token and the raw predicted track coordinates (late fusion).
+As ATM's ``BCViLTPolicy`` (Wen et al. 2024, ``atm/policy/vilt.py``): per step and camera, a patch encoder
+and one token per predicted track feed a spatial transformer; a block-causal temporal transformer runs over
+the history window; an MLP head reads the action token and the raw predicted track coordinates (late fusion).
 """
 
 from collections import deque
@@ -146,9 +146,10 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
     def _decode_history(self) -> Tensor:
         # Pad a short history by repeating its oldest step, as the dataset pads episode starts.
         steps = [self._history[0]] * (self.config.n_obs_steps - len(self._history)) + list(self._history)
-        spatial = torch.stack([s for s, _, _ in steps], dim=1)
+        seen = steps[-self.config.image_steps :]
+        spatial = torch.stack([s for s, _, _ in seen], dim=1)
         state = torch.stack([s for _, s, _ in steps], dim=1) if steps[0][1] is not None else None
-        tracks = torch.stack([t for _, _, t in steps], dim=1) if steps[0][2] is not None else None
+        tracks = torch.stack([t for _, _, t in seen], dim=1) if seen[0][2] is not None else None
         return self.model.decode(spatial, state, tracks, last_step_only=True)[:, -1]
 
     # ----- training --------------------------------------------------------------------------------
@@ -162,7 +163,7 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         self._check_inputs(batch)
         # LeRobot's video query squeezes the time axis of a one-frame window (n_obs_steps=1): put it back.
         windows = [batch[key] if batch[key].dim() == 5 else batch[key].unsqueeze(1) for key in cfg.image_features]
-        images = torch.stack(windows, dim=2)  # (B, H, V, 3, S, S)
+        images = torch.stack(windows, dim=2)[:, -cfg.image_steps :]  # (B, H_i, V, 3, S, S): the steps seen
         b, h, v = images.shape[:3]
         text = batch.get(OBS_LANGUAGE_EMBEDDING)
         tracks = None
@@ -181,11 +182,12 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
             images.flatten(0, 1), text.repeat_interleave(h, dim=0) if text is not None else None,
             tracks.flatten(0, 1) if tracks is not None else None,
         ).view(b, h, -1)
-        predicted = self.model.decode(spatial, self._low_dim_state(batch), tracks)  # (B, H, C, A)
+        predicted = self.model.decode(spatial, self._low_dim_state(batch), tracks)  # (B, H_i, C, A)
 
-        # Step i of the window predicts actions i .. i + C - 1 of the (H + C - 1)-long target sequence.
-        target = batch[ACTION].unfold(1, cfg.chunk_size, 1).transpose(-1, -2)  # (B, H, C, A)
-        valid = ~batch[f"{ACTION}_is_pad"].unfold(1, cfg.chunk_size, 1)  # (B, H, C)
+        # Step i of the window predicts actions i .. i + C - 1 of the (H + C - 1)-long target sequence; the
+        # steps seen through the cameras are supervised.
+        target = batch[ACTION].unfold(1, cfg.chunk_size, 1).transpose(-1, -2)[:, -h:]  # (B, H_i, C, A)
+        valid = ~batch[f"{ACTION}_is_pad"].unfold(1, cfg.chunk_size, 1)[:, -h:]  # (B, H_i, C)
         error = ((predicted - target) ** 2).mean(-1)
         action_loss = (error * valid).sum() / valid.sum().clamp(min=1)
         routing = self.model.routing_summary()
@@ -205,7 +207,9 @@ class MATEModel(nn.Module):
         ds, dt = cfg.spatial_dim, cfg.temporal_dim
         self.chunk_size, self.action_dim = cfg.chunk_size, action_dim
         grid = cfg.image_size // cfg.patch_size
-        self.image_encoders = nn.ModuleList(PatchEncoder(cfg.patch_size, ds) for _ in range(num_cameras))
+        self.image_encoders = nn.ModuleList(
+            PatchEncoder(cfg.patch_size, ds, cfg.stem_channels) for _ in range(num_cameras)
+        )
         self.image_pos = nn.Parameter(torch.randn(1, num_cameras * grid * grid, ds) * 0.02)
         self.spatial_cls = nn.Parameter(torch.zeros(1, 1, ds))
         if cfg.use_tracks:
@@ -245,17 +249,23 @@ class MATEModel(nn.Module):
     def decode(
         self, spatial: Tensor, state: Tensor | None, tracks: Tensor | None, last_step_only: bool = False
     ) -> Tensor:
-        """spatial (B, H, d_t), state (B, H, D_s), tracks (B, H, V, T, N, 2) -> actions (B, H, C, A), or
-        (B, 1, C, A) for the newest step only: inference reads no other, and the head is most of the cost."""
-        b, h, dt = spatial.shape
-        step_tokens = [self.action_cls.expand(b, h, -1, -1), spatial.unsqueeze(2)]
+        """spatial (B, H_i, d_t) and tracks (B, H_i, V, T, N, 2) of the newest H_i steps, state (B, H, D_s) of all
+        H -> actions (B, H_i, C, A), or (B, 1, C, A) for the newest step only: inference reads no other, and the
+        head is most of the cost. Without a state, H = H_i."""
+        b, h_seen, dt = spatial.shape
+        h = state.shape[1] if self.state_embed is not None else h_seen
+        steps = torch.arange(h, device=spatial.device)
+        tokens = [self.action_cls.view(1, 1, dt).expand(b, h, dt), spatial]
+        token_steps = [steps, steps[h - h_seen :]]
         if self.state_embed is not None:
-            step_tokens.append(self.state_embed(state).unsqueeze(2))
-        tokens = torch.cat(step_tokens, dim=2) + self.time_code[-h:].view(1, h, 1, dt)  # (B, H, K, d_t)
-        k = tokens.shape[2]
-        step = torch.arange(h, device=spatial.device).repeat_interleave(k)
+            tokens.append(self.state_embed(state))
+            token_steps.append(steps)
+        # Step-major order [action CLS | spatial | state] per step; steps older than H_i have no spatial token.
+        step, order = torch.sort(torch.cat(token_steps), stable=True)
+        tokens = torch.cat(tokens, dim=1)[:, order] + self.time_code[-h:][step]
         causal = step[:, None] >= step[None, :]  # block-causal: a step sees itself and the past
-        hidden = self.temporal(tokens.flatten(1, 2), attn_mask=causal).view(b, h, k, dt)[:, :, 0]
+        action_positions = torch.argsort(order)[h - h_seen : h]  # where the seen steps' action tokens went
+        hidden = self.temporal(tokens, attn_mask=causal)[:, action_positions]
         if last_step_only:
             hidden, tracks = hidden[:, -1:], tracks[:, -1:] if tracks is not None else None
         features = [hidden] if tracks is None else [hidden, tracks.flatten(2)]
@@ -278,7 +288,7 @@ class PatchEncoder(nn.Module):
     GroupNorm replaces ATM's BatchNorm: with ~10 demos and small batches its statistics are unreliable.
     """
 
-    def __init__(self, patch_size: int, dim: int, stem_channels: int = 64):
+    def __init__(self, patch_size: int, dim: int, stem_channels: int):
         super().__init__()
         self.stem = nn.Sequential(
             nn.Conv2d(3, stem_channels, 7, stride=2, padding=3, bias=False),

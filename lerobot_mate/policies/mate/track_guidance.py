@@ -19,7 +19,7 @@ from lerobot_mate.tracks.queries import double_grid
 
 
 class TrackGuidance(TrackTransformer):
-    """ATM's frozen track transformer inside the policy (method.md §1.5), queried on the double grid.
+    """ATM's frozen track transformer inside the policy (ATM's ``track_encode``, ``atm/policy/vilt.py``), queried on the double grid.
 
     It is the stage-1 network itself (a subclass, not a wrapper), so the policy's checkpoints keep the
     keys ``track_model.*`` they always had. Never trained: gradients off, and always in eval mode
@@ -139,7 +139,7 @@ class TrackCache:
 
 
 def window_frame_keys(batch: dict[str, Tensor], camera: str, history: int) -> list[tuple[int, int]] | None:
-    """(dataset, frame index) of every step of the ``history``-long windows, batch-major; None without
+    """(dataset, frame index) of every step of the newest ``history`` steps of the windows, batch-major; None without
     LeRobot's ``index``. ``camera``'s ``_is_pad`` mask says which steps LeRobot padded.
 
     ``dataset_index`` is what LeRobot's ``MultiLeRobotDataset`` adds to tell its datasets apart (their
@@ -148,7 +148,9 @@ def window_frame_keys(batch: dict[str, Tensor], camera: str, history: int) -> li
     if "index" not in batch:
         return None
     pad = batch.get(f"{camera}_is_pad")
-    if pad is None:
+    if pad is not None:
+        pad = pad[:, -history:]  # the newest steps, where only those are seen (`n_image_steps`)
+    else:
         pad = torch.zeros(batch["index"].shape[0], history, dtype=torch.bool, device=batch["index"].device)
     frames = history_frame_indices(batch["index"], pad)  # (B, H)
     dataset = batch.get("dataset_index", torch.zeros_like(batch["index"]))
