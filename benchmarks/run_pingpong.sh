@@ -5,6 +5,7 @@
 # demo count, and evaluate each on 100 seeded serves with `lerobot-eval`. Two runs side by side, one torch thread
 # each. The recorded data is shared by all seeds.
 # Resumable: every step whose output exists is skipped. Usage: benchmarks/run_pingpong.sh [SEED] [DEMOS...]
+# PRESETS="mate" trains the policies of those trajectory models only; OMP_NUM_THREADS (default 1) per run.
 # Logs and runs: outputs/pingpong/
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -14,7 +15,8 @@ demo_counts=("${@:-400}")
 out=outputs/pingpong
 data=$out/data
 bin=.venv/bin
-export OMP_NUM_THREADS=1 LP_NUM_THREADS=1 MUJOCO_GL=egl HF_HUB_OFFLINE=1
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} LP_NUM_THREADS=1 MUJOCO_GL=egl HF_HUB_OFFLINE=1
+read -r -a presets <<<"${PRESETS:-baseline mate}"
 mkdir -p "$out"
 
 env_flags=(--env.type=pingpong --env.obs_type=pixels_agent_pos_environment_state --env.observation_width=64
@@ -74,7 +76,7 @@ done
 
 for demos in "${demo_counts[@]}"; do
     episodes=$(python3 -c "print('[' + ','.join(map(str, range($demos))) + ']')")
-    for preset in baseline mate; do
+    for preset in "${presets[@]}"; do
         run=$out/policy_${preset}_d${demos}_s$seed
         (
             train mate "$data/pp_demos" "$run" "${POLICY_STEPS:-12000}" 64 --dataset.episodes="$episodes" \

@@ -4,7 +4,7 @@
 
 Per policy run ``policy_<trajectory model>_d<demos>_s<seed>``: each serve's return (0/1) and miss class on
 the evaluation seeds, the stage-2 training wall time and the settings it was trained with (runs of several
-recipes, e.g. an earlier one kept in another ``--runs`` folder, are told apart by these); per trajectory model
+recipes, e.g. an earlier one kept in a subfolder, are told apart by these); per trajectory model
 ``track_<name>_s<seed>``: its training wall time and held-out track error. ``scripts/report_benchmark.py``
 renders it.
 """
@@ -37,9 +37,15 @@ def wall_seconds(time_file: Path) -> float | None:
     return float(match.group(1)) if match else None
 
 
+def run_dirs(folders: list[Path], name: re.Pattern) -> list[Path]:
+    """Runs named ``name`` in ``folders`` or one level below them (an earlier recipe's runs kept in a subfolder)."""
+    return sorted(p for folder in folders for p in (*folder.glob("*"), *folder.glob("*/*"))
+                  if p.is_dir() and name.match(p.name))  # fmt: skip
+
+
 def collect(folders: list[Path]) -> dict:
     policies = []
-    runs = sorted(p for folder in folders for p in folder.iterdir() if p.is_dir() and RUN_NAME.match(p.name))
+    runs = run_dirs(folders, RUN_NAME)
     for run in runs:
         info = run / "eval" / "eval_info.json"
         outcomes_file = run / "eval" / "episode_outcomes.json"
@@ -58,19 +64,18 @@ def collect(folders: list[Path]) -> dict:
             "policy": {k: policy.get(k, DEFAULTS[k]) for k in POLICY_SETTINGS},
         })  # fmt: skip
     track_models = []
-    for folder in folders:
-        for track in sorted(p for p in folder.iterdir() if TRACK_RUN_NAME.match(p.name)):
-            error_file = track / "track_error.json"
-            if error_file.is_file():
-                name, seed = TRACK_RUN_NAME.match(track.name).group("name", "seed")
-                track_models.append({"name": name, "seed": int(seed), "track_error": json.loads(error_file.read_text()),
-                                     "train_seconds": wall_seconds(folder / f"{track.name}.time")})  # fmt: skip
+    for track in run_dirs(folders, TRACK_RUN_NAME):
+        error_file = track / "track_error.json"
+        if error_file.is_file():
+            name, seed = TRACK_RUN_NAME.match(track.name).group("name", "seed")
+            track_models.append({"name": name, "seed": int(seed), "track_error": json.loads(error_file.read_text()),
+                                 "train_seconds": wall_seconds(track.parent / f"{track.name}.time")})  # fmt: skip
     return {"policies": policies, "track_models": track_models}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--runs", type=Path, nargs="+", default=[Path("outputs/pingpong")], help="folders of runs")
+    parser.add_argument("--runs", type=Path, nargs="+", default=[Path("outputs/pingpong")], help="folders of runs (searched one level deep)")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/pingpong_policy.json"))
     args = parser.parse_args()
     collected = collect(args.runs)

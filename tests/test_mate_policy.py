@@ -201,6 +201,7 @@ def test_without_robot_state_the_joint_positions_are_not_an_input():
 def test_n_image_steps_sees_only_the_newest_frames_and_training_matches_inference(tmp_path):
     """`n_image_steps=1`: older steps bring their state only (their frames change nothing, their state does),
     and the training loss is zero when the target is the chunk `predict_action_chunk` gave for the same window."""
+    torch.manual_seed(0)
     policy = make_policy(save_track_model(tmp_path / "track"), n_image_steps=1, chunk_size=2, n_action_steps=2,
                          dropout=0.0, augment_shift=0, stem_channels=16)  # fmt: skip
     assert policy.model.image_encoders[0].stem[0].out_channels == 16
@@ -226,7 +227,8 @@ def test_n_image_steps_sees_only_the_newest_frames_and_training_matches_inferenc
     assert torch.equal(policy(batch | {camera: older_frames})[0], loss)
     older_state = batch[OBS_STATE].clone()
     older_state[:, 0] += 3.0
-    assert policy(batch | {OBS_STATE: older_state})[0].item() > 1e-6
+    # float error alone stays near 1e-14; a changed prediction at a random init moves the loss by ~1e-7 or more
+    assert policy(batch | {OBS_STATE: older_state})[0].item() > 1e-10
 
 
 def test_n_image_steps_and_stem_channels_are_checked():
