@@ -16,6 +16,7 @@ import argparse
 import collections
 import json
 import os
+import shlex
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -181,7 +182,7 @@ def main() -> None:
                         "outcomes": {name: counts.get(name, 0) for name in OUTCOMES},
                         "train_cpu_seconds": round(cpu_seconds, 1)})  # fmt: skip
     if args.output is not None:
-        write_rows(args.output, results, "scripts/probe_pingpong_observations.py " + " ".join(sys.argv[1:]))
+        write_rows(args.output, results, shlex.join(["scripts/probe_pingpong_observations.py", *sys.argv[1:]]))
 
 
 def write_rows(output: Path, rows: list[dict], command: str) -> None:
