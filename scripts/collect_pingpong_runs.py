@@ -45,8 +45,7 @@ def run_dirs(folders: list[Path], name: re.Pattern) -> list[Path]:
 
 def collect(folders: list[Path]) -> dict:
     policies = []
-    runs = run_dirs(folders, RUN_NAME)
-    for run in runs:
+    for run in run_dirs(folders, RUN_NAME):
         info = run / "eval" / "eval_info.json"
         outcomes_file = run / "eval" / "episode_outcomes.json"
         if not info.is_file() or not outcomes_file.is_file():

@@ -22,7 +22,8 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     predicts the tracks of a fixed grid of query points, and a spatial transformer fuses
     ``[CLS | image patches | one token per track | (language)]``. A block-causal temporal transformer
     runs over ``[action CLS | spatial summary | state]`` per step, and an MLP head reads the action
-    token together with the raw predicted track coordinates (late fusion), as ATM's ``BCViLTPolicy`` (Wen et al. 2024, ``atm/policy/vilt.py``).
+    token together with the raw predicted track coordinates (late fusion), as ATM's ``BCViLTPolicy``
+    (Wen et al. 2024, ``atm/policy/vilt.py``).
 
     The fields you most likely change: ``track_model_path`` (the stage-1 run's
     ``checkpoints/last/pretrained_model``), ``use_tracks`` (false = the plain BC baseline),
