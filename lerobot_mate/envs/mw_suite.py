@@ -3,8 +3,8 @@
 The env wraps one MT50 task (``*-v3``) with the goal observable to the scripted experts, renders
 with shadows and MSAA off (several times faster on a CPU's software renderer), seeds for real
 (MetaWorld 3.0's ``SawyerXYZEnv.reset`` ignores its ``seed`` argument, "Ignored, use `seed()`
-instead") and can report exact simulator point tracks for measuring trackers. The type name ``mwsuite`` avoids the substrings "metaworld" and
-"libero", on which LeRobot's ``make_env`` routes to its own envs.
+instead") and can report exact simulator point tracks for measuring trackers. The type name ``mwsuite``
+avoids the substrings "metaworld" and "libero", on which LeRobot's ``make_env`` routes to its own envs.
 """
 
 from __future__ import annotations
@@ -172,7 +172,7 @@ class MWSuiteEnv(gym.Env):
         self._mw.seeded_rand_vec = True
         model = self._mw.model
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self._mw.dt)}  # 80 Hz control
-        # Must be set before the render context exists to take effect (MuJoCo allocates the offscreen buffers with the context).
+        # Must be set before the render context exists: MuJoCo allocates the offscreen buffers with it.
         model.vis.quality.shadowsize = 0
         model.vis.quality.offsamples = 0
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, image_size)

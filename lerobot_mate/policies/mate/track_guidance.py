@@ -19,7 +19,8 @@ from lerobot_mate.tracks.queries import double_grid
 
 
 class TrackGuidance(TrackTransformer):
-    """ATM's frozen track transformer inside the policy (ATM's ``track_encode``, ``atm/policy/vilt.py``), queried on the double grid.
+    """ATM's frozen track transformer inside the policy (ATM's ``track_encode``, ``atm/policy/vilt.py``),
+    queried on the double grid.
 
     It is the stage-1 network itself (a subclass, not a wrapper), so the policy's checkpoints keep the
     keys ``track_model.*`` they always had. Never trained: gradients off, and always in eval mode

@@ -13,7 +13,8 @@ from lerobot_mate.text_encoder import DEFAULT_TEXT_ENCODER
 
 @dataclass
 class TrackTransformerConfig:
-    """Architecture of ATM's track transformer (Wen et al. 2024, `conf/train_track_transformer`); stage 2 stores a copy of it.
+    """Architecture of ATM's track transformer (Wen et al. 2024, `conf/train_track_transformer`); stage 2
+    stores a copy of it.
 
     Tokens are ``[track | image patches | text]``: ``num_track_ts / track_patch_size`` tokens per query
     point, ``(image_size / patch_size)^2`` image tokens and one text token. The defaults are ATM's

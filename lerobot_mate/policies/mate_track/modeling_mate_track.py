@@ -1,7 +1,8 @@
 """MATE trajectory model (stage 1): ATM's track transformer with mixture-of-experts FFNs.
 
 From one RGB frame, the task's language embedding and N query points, it predicts every point's image
-track over the next T steps (ATM, Wen et al. 2024, `atm/model/track_transformer.py`; MATE paper §3.1: z_traj = Phi([z_img, z_query, z_lang])).
+track over the next T steps (ATM, Wen et al. 2024, `atm/model/track_transformer.py`; MATE paper §3.1:
+z_traj = Phi([z_img, z_query, z_lang])).
 """
 
 import math
