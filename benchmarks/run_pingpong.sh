@@ -32,8 +32,7 @@ track_flags=(--policy.track_transformer.image_size=64 --policy.track_transformer
 policy_flags=(--policy.use_robot_state=false --policy.n_obs_steps=5 --policy.n_image_steps=1 --policy.dropout=0
               --policy.chunk_size=10 --policy.n_action_steps=5
               --policy.image_size=64 --policy.patch_size=16 --policy.stem_channels=32 --policy.spatial_dim=64
-              --policy.spatial_depth=1
-              --policy.spatial_heads=4 --policy.spatial_ffn_dim=128 --policy.temporal_dim=64
+              --policy.spatial_depth=1 --policy.spatial_heads=4 --policy.spatial_ffn_dim=128 --policy.temporal_dim=64
               --policy.temporal_depth=2 --policy.temporal_heads=4 --policy.head_hidden_dim=512
               --policy.optimizer_lr=1e-3 --policy.scheduler_decay_steps=${POLICY_STEPS:-12000})
 
