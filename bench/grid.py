@@ -46,7 +46,8 @@ class Profile:
     ``cpu_curves`` (learning curves on the validation seeds), ``paper`` (ATM's sizes and protocol: 20
     episodes per task). Timings of each: ``benchmarks/MEASUREMENTS.md``.
 
-    ``eval_batch_size`` episodes run side by side in one vector env (LeRobot's batched evaluation);
+    ``eval_batch_size`` episodes run side by side in one vector env (LeRobot's batched evaluation), each env
+    in a process of its own with ``eval_async_envs`` (``--eval.use_async_envs``);
     ``curve_every`` > 0 saves a checkpoint every that many policy steps and :meth:`Grid.run_curve`
     evaluates each on ``validation_episodes`` episodes per task. ``heldout_videos`` action-free videos per task,
     recorded with another seed, measure every trajectory model's track error (:meth:`Grid.track_error`)."""
@@ -66,6 +67,7 @@ class Profile:
     diffusion_flags: tuple[str, ...] = ()
     tasks: dict[str, tuple[str, ...]] = field(default_factory=dict)  # suite -> tasks; default: the suite's
     eval_batch_size: int = 1
+    eval_async_envs: bool = False
     validation_episodes: int = 20
     curve_every: int = 0
     stage1_from: str | None = None  # a profile whose datasets and trajectory models this one reuses
@@ -404,7 +406,8 @@ class Grid:
             batch = min(profile.eval_batch_size, episodes)
             cmd = [sys.executable, str(REPO / "bench" / "eval_episodes.py"), f"--policy.path={policy_dir}",
                    f"--output_dir={out}", f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch}",
-                   f"--seed={seed_start}", *suite.env_flags(task, profile)]  # fmt: skip
+                   f"--seed={seed_start}", f"--eval.use_async_envs={str(profile.eval_async_envs).lower()}",
+                   *suite.env_flags(task, profile)]  # fmt: skip
             if out.exists():  # an interrupted eval leaves a folder LeRobot would not overwrite
                 for stale in sorted(out.rglob("*"), reverse=True):
                     stale.unlink() if stale.is_file() else stale.rmdir()

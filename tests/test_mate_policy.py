@@ -261,6 +261,30 @@ def test_select_action_keeps_history_and_reset_clears_it(tmp_path):
     assert policy.predict_action_chunk(observation(policy, seed=1)).shape == (1, 2, 2)
 
 
+@pytest.mark.parametrize("n_image_steps", [None, 1])
+def test_action_chunks_encode_only_the_steps_a_prediction_reads(tmp_path, n_image_steps):
+    """With 3-step chunks, steps between predictions are never run through the trajectory model, and the
+    actions are those of a policy that encodes every step as it arrives."""
+    track_dir = save_track_model(tmp_path / "track")
+    lazy = make_policy(track_dir, chunk_size=3, n_action_steps=3, n_image_steps=n_image_steps).eval()
+    eager = make_policy(track_dir, chunk_size=3, n_action_steps=3, n_image_steps=n_image_steps).eval()
+    eager.load_state_dict(lazy.state_dict())
+    calls = []
+    predict_grid = lazy.track_model.predict_grid
+    lazy.track_model.predict_grid = lambda images, text: calls.append(len(images)) or predict_grid(images, text)
+    for step in range(7):
+        action = lazy.select_action(observation(lazy, seed=step))
+        expected = eager.select_action(observation(eager, seed=step))
+        eager.last_predicted_tracks  # encodes the step now, as every step was encoded before
+        torch.testing.assert_close(action, expected)
+    # predictions at steps 0, 3 and 6; each reads the newest `image_steps` (3 or 1) steps of the window (at
+    # step 0 the window is the first step, padded)
+    assert calls == ([1, 3, 3] if n_image_steps is None else [1, 1, 1])
+    lazy.select_action(observation(lazy, seed=7))
+    assert len(calls) == 3
+    assert lazy.last_predicted_tracks.shape == (1, 1, 16, 8, 2) and calls[3:] == [1]  # drawn tracks: encoded on demand
+
+
 def test_save_publish_load_round_trip_gives_identical_actions(tmp_path):
     track_dir = save_track_model(tmp_path / "track")
     policy = make_policy(track_dir).eval()

@@ -1,5 +1,11 @@
 """The MetaWorld few-demo env: gymnasium API, real seeding, experts, ground-truth points, LeRobot config."""
 
+import json
+import os
+import signal
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -117,6 +123,42 @@ def test_a_vector_env_seeded_as_lerobot_eval_does_meets_the_single_env_placement
     finally:
         lone.close()
     assert not np.array_equal(batched[0], batched[1])
+
+
+ASYNC_RESET = """
+import json, numpy as np
+import lerobot_mate
+from lerobot.envs.factory import make_env
+from lerobot_mate.envs.mw_suite import MWSuiteEnvConfig
+vector = make_env(MWSuiteEnvConfig(task="button-press-v3", image_size=16, episode_length=10), n_envs=2,
+                  use_async_envs=True)["mwsuite"][0]
+observation, _ = vector.reset(seed=[1000, 1001])
+vector.step(np.zeros((2, 4), np.float32))
+print(json.dumps([np.asarray(state).tolist() for state in vector.call("metaworld_obs")]))
+vector.close()
+"""
+
+
+def test_async_vector_env_as_lerobot_eval_makes_it_does_not_hang(tmp_path):
+    """``lerobot-eval --eval.use_async_envs=true``: gymnasium builds one env in the parent before forking the
+    workers; the workers must still render (a fresh process, as lerobot-eval is, run with a time limit)."""
+    process = subprocess.Popen([sys.executable, "-c", ASYNC_RESET], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, env={**os.environ, "MUJOCO_GL": "egl"}, start_new_session=True)  # fmt: skip
+    try:
+        stdout, stderr = process.communicate(timeout=240)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)  # the workers too: they hold the pipes open
+        pytest.fail("the async vector env hung (its workers never answered)")
+    assert process.returncode == 0, stderr[-2000:]
+    after_one_step = [np.asarray(state) for state in json.loads(stdout.strip().splitlines()[-1])]
+    lone = MWSuiteEnv(task="button-press-v3", image_size=16, episode_length=10, n_ground_truth_points=0)
+    try:
+        for i, state in enumerate(after_one_step):
+            lone.reset(seed=1000 + i)
+            lone.step(np.zeros(4, np.float32))
+            np.testing.assert_allclose(lone.metaworld_obs, state, rtol=1e-6, atol=1e-6)
+    finally:
+        lone.close()
 
 
 def test_expert_row_records_success_and_steps_per_seed():

@@ -1,7 +1,7 @@
 """MetaWorld few-demo suite: a fast two-camera gymnasium env over ``metaworld==3.0.0`` and its LeRobot config.
 
 The env wraps one MT50 task (``*-v3``) with the goal observable to the scripted experts, renders
-with shadows and MSAA off (several times faster on a CPU's software renderer), seeds for real
+with shadows, MSAA and reflections off (several times faster on a CPU's software renderer), seeds for real
 (MetaWorld 3.0's ``SawyerXYZEnv.reset`` ignores its ``seed`` argument, "Ignored, use `seed()`
 instead") and can report exact simulator point tracks for measuring trackers. The type name ``mwsuite``
 avoids the substrings "metaworld" and "libero", on which LeRobot's ``make_env`` routes to its own envs.
@@ -177,8 +177,7 @@ class MWSuiteEnv(gym.Env):
         model.vis.quality.offsamples = 0
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, image_size)
         model.vis.global_.offheight = max(model.vis.global_.offheight, image_size)
-        self._renderer = mujoco.Renderer(model, height=image_size, width=image_size)
-        close_before_gl_teardown(self._renderer)
+        self._renderer: mujoco.Renderer | None = None  # made at the first render: see renderer
         self._camera_ids = {cam: model.camera(CAMERAS[cam][0]).id for cam in self.camera_names}
         self._is_moving_geom = model.body_weldid[model.geom_bodyid] != 0
 
@@ -225,8 +224,24 @@ class MWSuiteEnv(gym.Env):
         return self._pixels[self.camera_names[0]].copy()
 
     def close(self) -> None:
-        self._renderer.close()
+        if self._renderer is not None:
+            self._renderer.close()
         self._mw.close()
+
+    @property
+    def renderer(self):
+        """The env's ``mujoco.Renderer``, made at the first render, not in ``__init__``: gymnasium's
+        ``AsyncVectorEnv`` builds (and closes) one env in the parent process before it forks the workers, and a
+        worker forked from a process that had opened EGL hangs when it opens its own."""
+        if self._renderer is None:
+            import mujoco
+
+            self._renderer = mujoco.Renderer(self._mw.model, height=self.image_size, width=self.image_size)
+            # The reflective floor and walls draw the scene twice: about half of every render on a CPU's
+            # software renderer, for 0.5% of the corner camera's pixels (none of the gripper camera's).
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            close_before_gl_teardown(self._renderer)
+        return self._renderer
 
     def _observation(self) -> dict[str, Any]:
         self._pixels = {cam: self._render(cam) for cam in self.camera_names}
@@ -237,7 +252,7 @@ class MWSuiteEnv(gym.Env):
 
     def _render(self, cam: str, mode: str = "rgb") -> np.ndarray:
         """Render one camera as MuJoCo draws it (not yet turned upright): rgb, depth (m) or segmentation."""
-        renderer = self._renderer
+        renderer = self.renderer
         renderer.update_scene(self._mw.data, camera=self._camera_ids[cam])
         if mode == "depth":
             renderer.enable_depth_rendering()

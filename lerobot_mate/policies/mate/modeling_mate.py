@@ -6,6 +6,7 @@ the history window; an MLP head reads the action token and the raw predicted tra
 """
 
 from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -85,7 +86,7 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
 
     def reset(self):
         """Clears the history window and the action queue (called at every env reset)."""
-        self._history: deque[tuple[Tensor, Tensor | None, Tensor | None]] = deque(maxlen=self.config.n_obs_steps)
+        self._history: deque[ObservedStep] = deque(maxlen=self.config.n_obs_steps)
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
 
     # ----- inference -------------------------------------------------------------------------------
@@ -112,7 +113,11 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         """(B, V, T, N, 2) tracks the trajectory model predicted for the latest observation (cameras in
         ``config.image_features`` order, coordinates x / width, y / height); None before the first step or
         without tracks. For drawing them over the frames (``scripts/render_policy_tracks.py``)."""
-        return self._history[-1][2] if self._history else None
+        if not self._history or self.track_model is None:
+            return None
+        with torch.inference_mode():
+            self._encode([self._history[-1]])
+        return self._history[-1].tracks
 
     def _check_inputs(self, batch: dict[str, Tensor]) -> None:
         """Cameras and state against the policy's, and finite values: clear errors before any use."""
@@ -132,24 +137,36 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         return torch.cat([batch[key] for key in keys], dim=-1) if keys else None
 
     def _observe(self, batch: dict[str, Tensor]) -> None:
-        """Encodes only the current step; earlier steps' encodings are reused from the history."""
+        """Appends the current step to the history window; it is encoded only when a prediction reads it."""
         if not self._history:  # an episode's first observation
             self._check_inputs(batch)
         else:
             check_finite(batch)
         images = torch.stack([batch[key] for key in self.config.image_features], dim=1)  # (B, V, 3, S, S)
-        text = batch.get(OBS_LANGUAGE_EMBEDDING)
+        self._history.append(ObservedStep(images, batch.get(OBS_LANGUAGE_EMBEDDING), self._low_dim_state(batch)))
+
+    def _encode(self, steps: list["ObservedStep"]) -> None:
+        """Encodes (trajectory model, then spatial transformer) those of ``steps`` not yet encoded, in one
+        forward: with action chunks most steps are never read by a prediction, so they are never encoded."""
+        pending = list({id(step): step for step in steps if step.spatial is None}.values())
+        if not pending:
+            return
+        images = torch.cat([step.images for step in pending])
+        text = torch.cat([step.text for step in pending]) if pending[0].text is not None else None
         tracks = self.track_model.predict_grid(images, text) if self.track_model is not None else None
-        spatial = self.model.encode_steps(images, text, tracks)  # (B, d_t)
-        self._history.append((spatial, self._low_dim_state(batch), tracks))
+        spatial = self.model.encode_steps(images, text, tracks)  # (n * B, d_t)
+        n = len(pending)
+        for step, step_spatial, step_tracks in zip(pending, spatial.chunk(n), tracks.chunk(n) if tracks is not None else [None] * n):
+            step.spatial, step.tracks = step_spatial, step_tracks
 
     def _decode_history(self) -> Tensor:
         # Pad a short history by repeating its oldest step, as the dataset pads episode starts.
         steps = [self._history[0]] * (self.config.n_obs_steps - len(self._history)) + list(self._history)
         seen = steps[-self.config.image_steps :]
-        spatial = torch.stack([s for s, _, _ in seen], dim=1)
-        state = torch.stack([s for _, s, _ in steps], dim=1) if steps[0][1] is not None else None
-        tracks = torch.stack([t for _, _, t in seen], dim=1) if seen[0][2] is not None else None
+        self._encode(seen)
+        spatial = torch.stack([step.spatial for step in seen], dim=1)
+        state = torch.stack([step.state for step in steps], dim=1) if steps[0].state is not None else None
+        tracks = torch.stack([step.tracks for step in seen], dim=1) if seen[0].tracks is not None else None
         return self.model.decode(spatial, state, tracks, last_step_only=True)[:, -1]
 
     # ----- training --------------------------------------------------------------------------------
@@ -196,6 +213,17 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         if self.training:
             self.telemetry.record(info)
         return loss, info
+
+
+@dataclass
+class ObservedStep:
+    """One step of the inference history: its inputs, and its encoding once a prediction needed it."""
+
+    images: Tensor  # (B, V, 3, S, S)
+    text: Tensor | None  # (B, D)
+    state: Tensor | None  # (B, D_s + D_e)
+    spatial: Tensor | None = None  # (B, d_t)
+    tracks: Tensor | None = None  # (B, V, T, N, 2)
 
 
 class MATEModel(nn.Module):
