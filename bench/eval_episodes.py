@@ -4,7 +4,8 @@ LeRobot 0.4.4's ``eval_info.json`` keeps each episode's success but not when it 
 own ``eval_main`` with the same flags, its ``rollout`` wrapped to note each batch's first successful step
 per env, and writes them in episode order (None: no success) to ``<output_dir>/episode_steps.json``; for an env
 whose final ``info`` names an ``outcome`` (table tennis: ``returned`` / ``no_contact`` / ``net`` / ``long`` /
-``wide``), each episode's outcome goes to ``<output_dir>/episode_outcomes.json``.
+``wide``), each episode's outcome goes to ``<output_dir>/episode_outcomes.json``. With
+``--eval.use_async_envs=true`` it also gives LeRobot's rollout the one ``SyncVectorEnv`` attribute it reads.
 Episode i of a run uses the env seed ``--seed + i`` whatever ``--eval.batch_size`` is
 (``lerobot_eval.eval_policy`` seeds batch b with ``seed + b * batch_size + env index``).
 
@@ -14,6 +15,7 @@ Episode i of a run uses the env seed ``--seed + i`` whatever ``--eval.batch_size
 import json
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import torch
 
@@ -54,6 +56,19 @@ class FirstOutcomes:
         return result
 
 
+def first_env_attributes(env) -> SimpleNamespace:
+    """What LeRobot 0.4.4's rollout reads of ``env.envs[0]`` (a ``SyncVectorEnv`` attribute: "works with
+    SyncVectorEnv but not AsyncVectorEnv", its TODO says): whether the envs have ``task_description`` / ``task``,
+    asked of an ``AsyncVectorEnv``'s workers."""
+    attributes = {}
+    for name in ("task_description", "task"):
+        try:
+            attributes[name] = env.get_attr(name)[0]
+        except AttributeError:
+            pass
+    return SimpleNamespace(**attributes)
+
+
 def main() -> None:
     from lerobot.scripts import lerobot_eval
 
@@ -62,6 +77,8 @@ def main() -> None:
     rollout = lerobot_eval.rollout
 
     def recording_rollout(env, *args, **kwargs):
+        if not hasattr(env, "envs"):  # an AsyncVectorEnv (--eval.use_async_envs=true)
+            env.envs = [first_env_attributes(env)]
         with FirstOutcomes(env) as first:
             data = rollout(env, *args, **kwargs)
         steps.extend(steps_to_success(data["success"]))

@@ -157,13 +157,15 @@ def measure_latency(variants: list[InferenceVariant], calls: int, warmup: int) -
     return results
 
 
-def profile_overrides(name: str) -> dict:
-    """Config overrides of the sizes of a ``bench.grid`` profile ("paper": none, ATM's defaults),
-    the trajectory model's under ``track_transformer``, e.g. ``{"image_size": 64, "track_transformer": {...}}``."""
+def profile_overrides(size: str) -> dict:
+    """Config overrides of a benchmark size: "cpu" is the ``bench.grid`` ``cpu_paired`` profile's, "paper" none
+    (ATM's defaults); the trajectory model's under ``track_transformer``, e.g.
+    ``{"image_size": 64, "track_transformer": {...}}``."""
     from bench.grid import PROFILES
 
+    profile = PROFILES["cpu_paired" if size == "cpu" else size]
     overrides: dict = {}
-    for flag in (*PROFILES[name].track_flags, *PROFILES[name].policy_flags):
+    for flag in (*profile.track_flags, *profile.policy_flags):
         key, value = flag.removeprefix("--policy.").split("=", 1)
         *parents, leaf = key.split(".")
         target = overrides

@@ -7,7 +7,8 @@ of whole steps and of compute alone, the time waiting for the loader (window rea
 With ``--rounds`` > 1 the variants take turns and the medians of the step times over rounds are reported
 (each round's frames/s stays in the JSON). ``--loading plugin lerobot`` also times each variant with
 LeRobot's own data loading (rows ``<variant>+lerobot_loading``: per-key window reads and per-sample video
-decoding, the plugin's ``dataset_reads`` and frame cache undone), in the same rounds. Prints a table,
+decoding, the plugin's ``dataset_reads`` and frame cache undone), in the same rounds; ``arrow_rows`` with the
+plugin's loading minus its in-memory row store (``<variant>+arrow_rows_loading``). Prints a table,
 writes the JSON.
 
     .venv/bin/python scripts/bench_train.py --out benchmarks/bench_train.json
@@ -35,14 +36,18 @@ def run_variant(args) -> None:
     import lerobot_mate  # noqa: F401
     from bench.latency import machine, measure_training, train_policy_config
 
+    from lerobot_mate import dataset_reads
+
     if args.loading == ["lerobot"]:  # one variant: --loading names one way
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-        from lerobot_mate import dataset_reads
         from lerobot_mate.frame_cache import FRAME_CACHE_ENV
 
         os.environ[FRAME_CACHE_ENV] = "0"
+        LeRobotDataset.__getitem__ = dataset_reads._lerobot_getitem
         LeRobotDataset._query_hf_dataset = dataset_reads._lerobot_query_hf_dataset
+    elif args.loading == ["arrow_rows"]:
+        dataset_reads.ROW_STORE_MAX_BYTES = 0
     torch.set_num_threads(args.threads)
     track = Path(args.track_model) if args.track_model else None
     config = train_policy_config(args.policy, args.size, args.preset, track)
@@ -62,8 +67,9 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=None, help=f"default per size: {DEFAULT_BATCH}")
     parser.add_argument("--num-workers", type=int, default=0)
     parser.add_argument("--video-backend", default=None, help="default: LeRobot's (torchcodec where it loads)")
-    parser.add_argument("--loading", nargs="+", default=["plugin"], choices=["plugin", "lerobot"],
-                        help="data loading as the installed plugin does it, and/or as LeRobot 0.4.4 alone does it")
+    parser.add_argument("--loading", nargs="+", default=["plugin"], choices=["plugin", "arrow_rows", "lerobot"],
+                        help="data loading as the installed plugin does it, as it does without its in-memory row "
+                             "store (rows read from Arrow once per sample), and/or as LeRobot 0.4.4 alone does it")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
     parser.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "mate_bench_train")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/bench_train.json"))
@@ -86,7 +92,7 @@ def main() -> None:
                 track = save_track_checkpoint(args.work_dir / f"track_{size}_{preset}", size, preset, dataset) \
                     if policy == "mate" else None  # fmt: skip
                 for loading in args.loading:
-                    name = f"{policy}/{size}/{preset}" + ("+lerobot_loading" if loading == "lerobot" else "")
+                    name = f"{policy}/{size}/{preset}" + ("" if loading == "plugin" else f"+{loading}_loading")
                     jobs.append((name, policy, size, preset, dataset, track, loading))
     runs: dict[str, list[dict]] = {name: [] for name, *_ in jobs}
     for _ in range(args.rounds):

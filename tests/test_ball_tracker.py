@@ -247,3 +247,19 @@ def test_lerobot_train_and_eval_on_the_tracker_observation(tmp_path):
     )  # fmt: skip
     assert evaluation.returncode == 0, evaluation.stderr[-3000:]
     assert json.loads((episodes / "episode_outcomes.json").read_text()) == ["no_contact", "no_contact"]
+    # the same episodes with each env in its own process (LeRobot 0.4.4's rollout alone needs a SyncVectorEnv)
+    async_episodes = tmp_path / "async_episodes"
+    evaluation = subprocess.run(
+        [
+            sys.executable, str(REPO / "bench" / "eval_episodes.py"), f"--policy.path={checkpoint}",
+            f"--output_dir={async_episodes}", "--eval.n_episodes=2", "--eval.batch_size=2", "--seed=5",
+            "--eval.use_async_envs=true", *env_flags,
+        ],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert evaluation.returncode == 0, evaluation.stderr[-3000:]
+    for name in ("episode_outcomes.json", "episode_steps.json"):
+        assert (async_episodes / name).read_text() == (episodes / name).read_text()
+    sync_info, async_info = (json.loads((out / "eval_info.json").read_text())["per_task"][0]["metrics"]
+                             for out in (episodes, async_episodes))  # fmt: skip
+    assert async_info["sum_rewards"] == sync_info["sum_rewards"]

@@ -120,3 +120,12 @@ def test_training_helper_separates_loader_and_compute(tmp_path):
     result = measure_training(config, root, batch_size=2, steps=2, warmup=1)
     assert result["samples_per_s"] > 0 and result["peak_rss_mb"] >= result["rss_before_training_mb"]
     assert {"loader_s", "preprocessor_s", "compute_s", "track_model_s"} <= set(result)
+
+
+def test_benchmark_sizes_are_the_grids_profiles():
+    """``--sizes cpu`` of the benchmark scripts is the grid's ``cpu_paired`` profile, "paper" ATM's defaults."""
+    from bench.latency import profile_overrides
+
+    cpu = profile_overrides("cpu")
+    assert cpu["image_size"] == 64 and cpu["n_obs_steps"] == 2 and cpu["track_transformer"]["image_size"] == 64
+    assert profile_overrides("paper") == {}
