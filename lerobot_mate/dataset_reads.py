@@ -94,7 +94,7 @@ def build_row_store(dataset: LeRobotDataset) -> RowStore | None:
 
 
 def _row_store(dataset: LeRobotDataset) -> RowStore | None:
-    """The dataset's store, rebuilt when LeRobot has loaded its rows anew (e.g. after recording more episodes)."""
+    """The dataset's store, rebuilt if its ``hf_dataset`` has been replaced since (LeRobot loads it anew)."""
     source = (id(dataset.hf_dataset), len(dataset.hf_dataset))
     cached = getattr(dataset, "_mate_row_store", None)
     if cached is None or cached[0] != source:

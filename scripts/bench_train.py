@@ -35,7 +35,6 @@ def run_variant(args) -> None:
 
     import lerobot_mate  # noqa: F401
     from bench.latency import machine, measure_training, train_policy_config
-
     from lerobot_mate import dataset_reads
 
     if args.loading == ["lerobot"]:  # one variant: --loading names one way
