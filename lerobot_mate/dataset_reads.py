@@ -11,7 +11,7 @@ Here each dataset keeps its numeric columns as tensors (``RowStore``, built once
 files, and ``__getitem__`` indexes them, with LeRobot's clamping, padding, timestamps, video decoding, image
 transforms and task strings unchanged: the same items, tensor for tensor (tested against LeRobot's own). A
 dataset whose rows hold images or other non-numeric values, or whose columns would take more than
-``ROW_STORE_MAX_BYTES``, is read by LeRobot's ``__getitem__``, with its window reads done once for all keys.
+``ROW_STORE_MAX_BYTES``, or any dataset where torchcodec cannot load, is read by LeRobot's ``__getitem__``, with its window reads done once for all keys.
 """
 
 from dataclasses import dataclass
@@ -22,6 +22,8 @@ import torch
 from lerobot.datasets import lerobot_dataset
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.datasets.utils import load_episodes
+
+from lerobot_mate.video_decoding import torchcodec_loads
 
 ROW_STORE_MAX_BYTES = 2**30
 
@@ -71,6 +73,8 @@ def build_row_store(dataset: LeRobotDataset) -> RowStore | None:
     """The dataset's ``RowStore``, or None where LeRobot's reads must serve it (see the module docstring)."""
     hf_dataset = dataset.hf_dataset
     if any(feature["dtype"] == "image" for feature in dataset.meta.features.values()):
+        return None
+    if not torchcodec_loads():  # datasets' numpy formatter imports torchcodec's decoders, which then raise
         return None
     if hf_dataset.data.nbytes > ROW_STORE_MAX_BYTES:
         return None
