@@ -232,13 +232,22 @@ def _misses(counts: dict[str, int]) -> str:
     return " | ".join(str(counts.get(name, 0)) for name in MISSES)
 
 
+def _execution(policy: dict) -> str:
+    """How a policy executes its chunks at evaluation."""
+    if policy.get("temporal_ensemble_coeff") is not None:
+        return f"{policy['chunk_size']}-step chunks ensembled ({policy['temporal_ensemble_coeff']:g})"
+    return f"{policy['chunk_size']}-step chunks executed {policy['n_action_steps']} at a time"
+
+
 def _pingpong_recipe(run: dict) -> str:
-    """What tells two table-tennis training recipes apart: frames encoded per sample, stem width, steps, dropout."""
+    """What tells two table-tennis recipes apart: frames encoded per sample, stem width, steps, dropout, and how
+    the chunks are executed."""
     policy = run["policy"]
     window = policy["n_obs_steps"]
     frames = policy["n_image_steps"] or window
     seen = "every step's frame" if frames == window else f"newest {frames} frame(s)"
-    return f"{seen} of {window}, stem {policy['stem_channels']}, {run['steps']} steps, dropout {policy['dropout']:g}"
+    return (f"{seen} of {window}, stem {policy['stem_channels']}, {run['steps']} steps, dropout {policy['dropout']:g}, "
+            f"{_execution(policy)}")  # fmt: skip
 
 
 def pingpong_section(runs: dict, probe: dict | None = None, expert: dict | None = None) -> list[str]:
@@ -253,10 +262,10 @@ def pingpong_section(runs: dict, probe: dict | None = None, expert: dict | None 
     out = ["## Table tennis on the ball tracker (`benchmarks/run_pingpong.sh`)", "",
            "`mate` policies trained by `lerobot-train` on expert returns seen through the 64 px `front` camera "
            "zoomed 2x on the hitting zone plus the simulated ball tracker (`observation.environment_state`), without "
-           "the joint state (`use_robot_state=false`), a 5-step history of the tracker and 10-step action chunks "
-           f"executed 5 at a time; evaluated by `lerobot-eval --env.type=pingpong` on {serves}. Recipe: the frames "
-           "each training sample encodes, the patch encoder's stem channels, the training steps (batch 64) and "
-           "dropout. Intervals: 95% bootstrap over serves (and training seeds where there are several).", "",
+           "the joint state (`use_robot_state=false`) and a 5-step history of the tracker; evaluated by "
+           f"`lerobot-eval --env.type=pingpong` on {serves}. Recipe: the frames each training sample encodes, the "
+           "patch encoder's stem channels, the training steps (batch 64), dropout, and how the action chunks are "
+           "executed. Intervals: 95% bootstrap over serves (and training seeds where there are several).", "",
            "| policy | recipe | demos | seeds | return rate % [95% interval] | no_contact | net | long | wide | "
            "stage-2 min |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     if expert is not None:
@@ -306,11 +315,67 @@ def pingpong_section(runs: dict, probe: dict | None = None, expert: dict | None 
     return [*out, ""]
 
 
+def _seed_groups(runs: dict[str, dict]) -> dict[str, dict[int, dict]]:
+    """Run names ``<recipe>_s<seed>`` -> {recipe: {seed: run}}; a name without the suffix is its own recipe."""
+    groups: dict[str, dict[int, dict]] = {}
+    for name, run in runs.items():
+        recipe, sep, seed = name.rpartition("_s")
+        if not (sep and seed.isdigit()):
+            recipe, seed = name, "0"
+        groups.setdefault(recipe, {})[int(seed)] = run
+    return groups
+
+
+def _paired(a: dict[int, dict], b: dict[int, dict], setting_a: str, setting_b: str) -> "stats.Comparison":
+    seeds = sorted(a.keys() & b.keys())
+    x_a, x_b = (np.asarray([g[s][setting]["success"] for s in seeds], float)[:, None, :]
+                for g, setting in ((a, setting_a), (b, setting_b)))  # fmt: skip
+    return stats.compare(x_a, x_b, ">", paired=True)
+
+
+def _difference(d: "stats.Comparison") -> str:
+    return f"{d.difference.mean:+.1f} [{d.difference.low:+.1f}, {d.difference.high:+.1f}] {d.verdict}"
+
+
+def execution_table(data: dict) -> list[str]:
+    """The table of ``scripts/compare_action_execution.py``: per recipe (run name less ``_s<seed>``) and execution
+    setting, success over its seeds with a 95% bootstrap interval (seeds, then episodes), the miss classes, and
+    paired differences to the first setting and, with ``versus``, between two recipes."""
+    settings = list(data["settings"])
+    reference = settings[0]
+    groups = _seed_groups(data["runs"])
+    end = data["seed"] + data["episodes"] - 1
+    out = [f"Episodes: env seeds {data['seed']}-{end}, the same for every row.", "",
+           f"| recipe | setting | seeds | success % [95% interval] | per seed | misses | vs {reference} (paired) | "
+           "eval min |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for recipe, group in sorted(groups.items()):
+        seeds = sorted(group)
+        for setting in settings:
+            results = [group[seed][setting] for seed in seeds]
+            _, rate = stats.estimate(np.asarray([r["success"] for r in results], float)[:, None, :])
+            misses = collections.Counter(o for r in results for o in (r["outcomes"] or []) if o != "returned")
+            versus = "-" if setting == reference else _difference(_paired(group, group, setting, reference))
+            per_seed = " / ".join(f"{100 * np.mean(r['success']):.0f}" for r in results)
+            minutes = np.mean([r["eval_s"] for r in results]) / 60
+            out.append(f"| {recipe} | {setting} (`{' '.join(data['settings'][setting]) or 'as trained'}`) | "
+                       f"{len(seeds)} | {rate} | {per_seed} | "
+                       f"{', '.join(f'{k} {v}' for k, v in sorted(misses.items())) or '-'} | {versus} | {minutes:.1f} |")  # fmt: skip
+    if data.get("versus"):
+        a, b = data["versus"]
+        out.append("")
+        for setting in settings:
+            d = _paired(groups[a], groups[b], setting, setting)
+            out.append(f"- {a} > {b}, {setting}: **{d.verdict}** ({a} - {b} = {d.difference.mean:+.1f} points, 95% "
+                       f"interval [{d.difference.low:+.1f}, {d.difference.high:+.1f}]; {d.seeds} seed(s) x "
+                       f"{d.episodes} episodes, paired).")  # fmt: skip
+    return [*out, "", f"- command: `{data['command']}`"]
+
+
 def render_report(cells: list[dict], figures_dir: Path | None = None, expert: dict | None = None,
                   curve_points: list[dict] | None = None, pingpong: dict | None = None) -> str:  # fmt: skip
     """RESULTS.md from the cells; ``expert``: the row of ``scripts/eval_mw_expert.py``; ``curve_points``:
     :func:`load_curve_points`; ``pingpong``: ``{"runs": ..., "probe": ..., "expert": ...}`` for
-    :func:`pingpong_section`."""
+    :func:`pingpong_section`, and ``"execution"``: ``{purpose: data}`` for :func:`execution_table`."""
     out = ["# Few-demo benchmark results", "",
            "Success rates in % from `scripts/benchmark_fewdemo.py`: the mean over training seeds and, in brackets, its "
            "95% interval from a hierarchical bootstrap (resample the training seeds, then the episodes within each "
@@ -319,6 +384,11 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
            "[MEASUREMENTS.md](MEASUREMENTS.md).", ""]  # fmt: skip
     table_tennis = (pingpong_section(pingpong["runs"], pingpong.get("probe"), pingpong.get("expert"))
                     if pingpong and pingpong.get("runs") else [])  # fmt: skip
+    for purpose, data in (pingpong or {}).get("execution", {}).items():
+        table_tennis += [f"### Executing the chunks, {purpose} serves (`scripts/compare_action_execution.py`)", "",
+                         "The trained policies above, each evaluated again with the `--policy.*` execution flags of "
+                         "the setting (nothing retrained). Settings are chosen on the validation serves, then "
+                         "evaluated once on the evaluation serves.", "", *execution_table(data), ""]  # fmt: skip
     if not cells:
         return "\n".join([*out, "No finished cells yet.", "", *table_tennis])
     for suite, profile, label in sorted({(c["suite"], c["profile"]["name"], protocol(c)) for c in cells}):

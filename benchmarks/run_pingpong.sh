@@ -27,10 +27,11 @@ track_flags=(--policy.track_transformer.image_size=64 --policy.track_transformer
              --policy.track_transformer.ffn_hidden_dim=256)
 # The table-tennis settings of the policy (benchmarks/MEASUREMENTS.md, table tennis): no joint state (copycat),
 # a 5-step history of the ball tracker of which only the newest step's frame is encoded (by a 32-channel stem),
-# 10-step action chunks executed 5 at a time, no dropout, 12000 steps (~70 min each, two side by side; the probe:
-# epochs are what the return rate needs).
+# 10-step action chunks, executed with ACT's temporal ensembling (chosen on validation serves over executing 5 at a
+# time: benchmarks/RESULTS.md), no dropout, 12000 steps (~50 min each, two side by side; the probe: epochs are
+# what the return rate needs).
 policy_flags=(--policy.use_robot_state=false --policy.n_obs_steps=5 --policy.n_image_steps=1 --policy.dropout=0
-              --policy.chunk_size=10 --policy.n_action_steps=5
+              --policy.chunk_size=10 --policy.n_action_steps=1 --policy.temporal_ensemble_coeff=0.01
               --policy.image_size=64 --policy.patch_size=16 --policy.stem_channels=32 --policy.spatial_dim=64
               --policy.spatial_depth=1 --policy.spatial_heads=4 --policy.spatial_ffn_dim=128 --policy.temporal_dim=64
               --policy.temporal_depth=2 --policy.temporal_heads=4 --policy.head_hidden_dim=512

@@ -10,15 +10,18 @@ post-processor). Prints a Markdown table and writes the JSON.
     .venv/bin/python scripts/bench_inference.py --envs --policy_paths outputs/run/checkpoints/last/pretrained_model
 
 ``--policy_paths`` times trained checkpoints as they are (their config, trajectory model and inputs), each
-named by its path; ``--envs`` with no value leaves out the randomly initialised variants.
+named by its path, with ``--policy_overrides`` set as ``lerobot-eval --policy.FIELD=VALUE`` would; ``--envs``
+with no value leaves out the randomly initialised variants.
 """
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
 
 import torch
+from lerobot.configs.policies import PreTrainedConfig
 
 import lerobot_mate  # noqa: F401  (registers the policies and envs)
 
@@ -36,6 +39,16 @@ from lerobot_mate.policies.mate.modeling_mate import MATEPolicy  # noqa: E402
 from lerobot_mate.presets import preset_moe  # noqa: E402
 
 
+def parse_override(text: str) -> tuple[str, object]:
+    field, sep, value = text.partition("=")
+    if not sep:
+        raise SystemExit(f"--policy_overrides entries are FIELD=VALUE, got {text!r}")
+    try:
+        return field, json.loads(value)
+    except json.JSONDecodeError:
+        return field, value
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", nargs="*", default=["pingpong", "metaworld"],
@@ -48,6 +61,9 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true",
                         help="also time each variant with its trajectory model under torch.compile")
     parser.add_argument("--policy_paths", nargs="+", default=[], help="trained mate checkpoints to time as well")
+    parser.add_argument("--policy_overrides", nargs="+", default=[], metavar="FIELD=VALUE",
+                        help="config fields set on every --policy_paths checkpoint, as lerobot-eval's --policy.FIELD "
+                        "(e.g. n_action_steps=1 temporal_ensemble_coeff=0.01); values are JSON")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/bench_inference.json"))
     args = parser.parse_args()  # fmt: skip
     torch.set_num_threads(args.threads)
@@ -67,9 +83,12 @@ def main() -> None:
                             policy.track_model.predict, dynamic=False, options={"freezing": True}
                         )
                     variants.append(InferenceVariant(name, policy, raw_observations(inputs, count=8)))
+    overrides = dict(parse_override(text) for text in args.policy_overrides)
     for path in args.policy_paths:
-        policy = MATEPolicy.from_pretrained(path).eval()
-        variants.append(InferenceVariant(path, policy, raw_observations(policy.config.input_features, count=8)))
+        config = dataclasses.replace(PreTrainedConfig.from_pretrained(path), **overrides)  # validated as on load
+        policy = MATEPolicy.from_pretrained(path, config=config).eval()
+        name = " ".join([path, *args.policy_overrides])
+        variants.append(InferenceVariant(name, policy, raw_observations(policy.config.input_features, count=8)))
     if not variants:
         parser.error("nothing to time: name --envs or --policy_paths")
     before = machine()

@@ -24,7 +24,7 @@ EVAL_SEED_START = 100_000  # benchmarks/run_pingpong.sh evaluates every policy o
 RUN_NAME = re.compile(r"policy_(?P<track_model>\w+?)_d(?P<demos>\d+)_s(?P<seed>\d+)$")
 TRACK_RUN_NAME = re.compile(r"track_(?P<name>\w+?)_s(?P<seed>\d+)$")
 POLICY_SETTINGS = ("use_robot_state", "n_obs_steps", "n_image_steps", "chunk_size", "n_action_steps", "image_size",
-                   "stem_channels", "spatial_depth", "temporal_depth", "dropout", "optimizer_lr")  # fmt: skip
+                   "stem_channels", "spatial_depth", "temporal_depth", "dropout", "optimizer_lr", "temporal_ensemble_coeff")  # fmt: skip
 # A setting newer than a run's checkpoint: the default, which is what the older version did.
 DEFAULTS = {field.name: field.default for field in dataclasses.fields(MATEConfig)}
 

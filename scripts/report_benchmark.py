@@ -31,6 +31,8 @@ def main() -> None:
     pingpong = {name: json.loads(path.read_text()) if path.is_file() else None
                 for name, path in (("runs", args.pingpong), ("probe", benchmarks / "pingpong_probe.json"),
                                    ("expert", benchmarks / "pingpong_expert_eval_seeds.json"))}  # fmt: skip
+    pingpong["execution"] = {purpose: json.loads(path.read_text()) for purpose in ("validation", "evaluation")
+                             if (path := benchmarks / f"pingpong_execution_{purpose}.json").is_file()}  # fmt: skip
     report = render_report(load_cells(args.cells), figures_dir=args.out.parent, expert=expert,
                            curve_points=load_curve_points(args.cells), pingpong=pingpong)
     args.out.write_text(report)

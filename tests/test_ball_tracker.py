@@ -226,10 +226,13 @@ def test_lerobot_train_and_eval_on_the_tracker_observation(tmp_path):
         [
             str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", f"--output_dir={tmp_path / 'eval'}",
             "--eval.n_episodes=1", "--eval.batch_size=1", *env_flags,
+            # how the chunks are executed is chosen at evaluation time, on the trained checkpoint
+            "--policy.n_action_steps=1", "--policy.temporal_ensemble_coeff=0.01",
         ],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert evaluation.returncode == 0, evaluation.stderr[-3000:]
+    assert "'temporal_ensemble_coeff': 0.01" in evaluation.stdout + evaluation.stderr  # the config lerobot-eval logs
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert info["overall"]["pc_success"] == 0.0  # 10 steps end before the serve arrives
     saved = json.loads((checkpoint / "config.json").read_text())

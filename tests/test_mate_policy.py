@@ -285,6 +285,28 @@ def test_action_chunks_encode_only_the_steps_a_prediction_reads(tmp_path, n_imag
     assert lazy.last_predicted_tracks.shape == (1, 1, 16, 8, 2) and calls[3:] == [1]  # drawn tracks: encoded on demand
 
 
+def test_temporal_ensembling_averages_the_overlapping_chunks_oldest_weighted_most(tmp_path):
+    """ACT's rule: at step t the action is the mean of what the chunks of steps t-2..t predicted for t, the
+    i-th oldest weighted exp(-coeff * i); an episode's first step is its first chunk's first action."""
+    track_dir = save_track_model(tmp_path / "track")
+    ensembled = make_policy(track_dir, chunk_size=3, temporal_ensemble_coeff=0.5).eval()
+    chunks_of = make_policy(track_dir, chunk_size=3).eval()
+    chunks_of.load_state_dict(ensembled.state_dict())
+    chunks, actions = [], []
+    for step in range(5):
+        chunks.append(chunks_of.predict_action_chunk(observation(chunks_of, seed=step)))
+        actions.append(ensembled.select_action(observation(ensembled, seed=step)))
+    weights = torch.exp(-0.5 * torch.arange(3.0))
+    expected = (weights[0] * chunks[2][:, 2] + weights[1] * chunks[3][:, 1] + weights[2] * chunks[4][:, 0]) / weights.sum()
+    torch.testing.assert_close(actions[4], expected)
+    torch.testing.assert_close(actions[0], chunks[0][:, 0])
+    assert not torch.allclose(actions[4], chunks[4][:, 0])  # the older chunks count
+    ensembled.reset()
+    torch.testing.assert_close(ensembled.select_action(observation(ensembled, seed=0)), chunks[0][:, 0])
+    with pytest.raises(ValueError, match="n_action_steps"):
+        MATEConfig(chunk_size=3, n_action_steps=3, temporal_ensemble_coeff=0.01)
+
+
 def test_save_publish_load_round_trip_gives_identical_actions(tmp_path):
     track_dir = save_track_model(tmp_path / "track")
     policy = make_policy(track_dir).eval()

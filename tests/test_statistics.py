@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bench import stats
-from bench.report import render_report
+from bench.report import execution_table, render_report
 
 TASKS = ["button-press-v3", "drawer-open-v3"]
 
@@ -113,17 +113,42 @@ def test_pingpong_section_reports_rates_misses_and_the_paired_verdict():
         return {"track_model": track_model, "demos": 400, "seed": 0, "train_seconds": 600.0, "eval_seed_start": 0,
                 "success": [int(o == "returned") for o in outcomes], "outcomes": outcomes, **recipe}  # fmt: skip
 
-    newest = {"steps": 6000, "policy": {"n_obs_steps": 5, "n_image_steps": 1, "stem_channels": 32, "dropout": 0.0}}
-    earlier = {"steps": 3000, "policy": {"n_obs_steps": 5, "n_image_steps": None, "stem_channels": 64, "dropout": 0.1}}
+    newest = {"steps": 6000, "policy": {"n_obs_steps": 5, "n_image_steps": 1, "stem_channels": 32, "dropout": 0.0,
+                                        "chunk_size": 10, "n_action_steps": 1, "temporal_ensemble_coeff": 0.01}}
+    earlier = {"steps": 3000, "policy": {"n_obs_steps": 5, "n_image_steps": None, "stem_channels": 64, "dropout": 0.1,
+                                         "chunk_size": 10, "n_action_steps": 5, "temporal_ensemble_coeff": None}}
     runs = {"policies": [run("mate", 80, "net", newest), run("baseline", 50, "no_contact", newest),
                          run("mate", 40, "wide", earlier), run("baseline", 50, "wide", earlier)],
             "track_models": []}  # fmt: skip
     lines = render_report([], pingpong={"runs": runs})
-    recipe = r"newest 1 frame\(s\) of 5, stem 32, 6000 steps, dropout 0"
+    recipe = r"newest 1 frame\(s\) of 5, stem 32, 6000 steps, dropout 0, 10-step chunks ensembled \(0\.01\)"
     assert re.search(rf"\| `mate`, mate trajectory model \| {recipe} \| 400 \| 1 \| 80\.0 \[\S+, \S+\] \| 0 \| 20 \| 0 \| 0 \| 10 \|", lines)
     assert re.search(rf"\| `mate`, baseline trajectory model \| {recipe} \| 400 \| 1 \| 50\.0 \[\S+, \S+\] \| 50 \| 0 \| 0 \| 0 \|", lines)
     assert re.search(rf"MATE-guided > dense-guided \({recipe}, 400 demos\): \*\*holds\*\* \(mate - baseline = \+30\.0 points", lines)
-    assert re.search(r"\| `mate`, mate trajectory model \| every step's frame of 5, stem 64, 3000 steps, dropout 0.1 \| 400 \| "
+    assert re.search(r"\| `mate`, mate trajectory model \| every step's frame of 5, stem 64, 3000 steps, dropout 0.1, 10-step chunks executed 5 at a time \| 400 \| "
                      r"1 \| 40\.0 \[\S+, \S+\] \| 0 \| 0 \| 0 \| 60 \|", lines)  # fmt: skip
-    assert re.search(r"\(every step's frame of 5, stem 64, 3000 steps, dropout 0.1, 400 demos\): \*\*reversed\*\* \(mate - "
+    assert re.search(r"\(every step's frame of 5, stem 64, 3000 steps, dropout 0.1, 10-step chunks executed 5 at a time, 400 demos\): \*\*reversed\*\* \(mate - "
                      r"baseline = -10\.0 points", lines)  # fmt: skip
+
+
+def test_execution_table_groups_seeds_and_judges_settings_and_recipes_paired():
+    """Two recipes x 2 seeds x 2 execution settings on the same 10 episodes: ensembling returns 2 more serves
+    than chunks for every mate seed (holds against the reference), nothing changes for the baseline (not
+    resolved: a zero-width paired interval), and mate leads the baseline by 30 points under ensembling."""
+    def result(returned):
+        return {"success": [1] * returned + [0] * (10 - returned), "eval_s": 60.0,
+                "outcomes": ["returned"] * returned + ["net"] * (10 - returned)}  # fmt: skip
+
+    runs = {f"policy_mate_d400_s{seed}": {"chunks": result(6), "ensemble": result(8)} for seed in (0, 1)}
+    runs |= {f"policy_baseline_d400_s{seed}": {"chunks": result(5), "ensemble": result(5)} for seed in (0, 1)}
+    data = {"command": "python scripts/compare_action_execution.py ...", "seed": 200, "episodes": 10,
+            "settings": {"chunks": [], "ensemble": ["--policy.temporal_ensemble_coeff=0.01"]},
+            "versus": ["policy_mate_d400", "policy_baseline_d400"], "runs": runs}  # fmt: skip
+    table = "\n".join(execution_table(data))
+    assert "env seeds 200-209" in table
+    assert re.search(r"\| policy_mate_d400 \| ensemble \(`--policy.temporal_ensemble_coeff=0.01`\) \| 2 \| 80\.0 "
+                     r"\[\S+, \S+\] \| 80 / 80 \| net 4 \| \+20\.0 \[\+\d+\.\d, \+\d+\.\d\] holds \| 1\.0 \|", table)
+    assert re.search(r"\| policy_baseline_d400 \| ensemble \(.*\) \| 2 \| 50\.0 \[\S+, \S+\] \| 50 / 50 \| net 10 \| "
+                     r"\+0\.0 \[\+0\.0, \+0\.0\] not resolved \|", table)
+    assert "| policy_mate_d400 | chunks (`as trained`) | 2 | 60.0" in table
+    assert "policy_mate_d400 > policy_baseline_d400, ensemble: **holds** (policy_mate_d400 - policy_baseline_d400 = +30.0" in table

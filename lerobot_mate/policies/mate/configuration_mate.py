@@ -66,6 +66,10 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             table-tennis ball tracker), 1 trains several times faster (``benchmarks/MEASUREMENTS.md``).
         chunk_size: actions predicted per step; n_action_steps: how many of them are executed before
             the policy is queried again (ATM: 1 and 1; ACT-style chunking with larger values).
+        temporal_ensemble_coeff: ACT's temporal ensembling (Zhao et al. 2023): the policy is queried every
+            step and the executed action averages what each of the last ``chunk_size`` chunks predicted for
+            this step, the i-th oldest weighted exp(-coeff * i) (ACT: 0.01; a larger value favours older
+            predictions, a negative one newer). Needs ``n_action_steps=1``; None executes the chunks as they are.
         image_size: frames are resized to this square size by the pre-processor.
         patch_size: image patch size of the per-camera patch encoder.
         stem_channels: channels of the patch encoder's 7x7 convolution stem (ATM: 64; a multiple of 8). Its
@@ -95,6 +99,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     n_image_steps: int | None = None
     chunk_size: int = 1
     n_action_steps: int = 1
+    temporal_ensemble_coeff: float | None = None
 
     image_size: int = 128
     patch_size: int = 16
@@ -139,6 +144,11 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
         if self.n_action_steps > self.chunk_size:
             raise ValueError(
                 f"`n_action_steps` ({self.n_action_steps}) cannot exceed `chunk_size` ({self.chunk_size})."
+            )
+        if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:
+            raise ValueError(
+                f"`temporal_ensemble_coeff` queries the policy every step, so `n_action_steps` must be 1 "
+                f"(got {self.n_action_steps})."
             )
         if self.n_obs_steps < 1:
             raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")

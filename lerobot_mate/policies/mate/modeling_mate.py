@@ -88,18 +88,32 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         """Clears the history window and the action queue (called at every env reset)."""
         self._history: deque[ObservedStep] = deque(maxlen=self.config.n_obs_steps)
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+        self._recent_chunks: deque[Tensor] = deque(maxlen=self.config.chunk_size)  # temporal ensembling's
 
     # ----- inference -------------------------------------------------------------------------------
     # inference_mode rather than no_grad: the tensors made inside skip autograd's version and view tracking.
     @torch.inference_mode()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        """(B, action_dim) for the current observation; the policy is queried every ``n_action_steps``."""
+        """(B, action_dim) for the current observation; the policy is queried every ``n_action_steps``
+        (every step, with ``temporal_ensemble_coeff``)."""
         self.eval()
         self._observe(batch)
+        if self.config.temporal_ensemble_coeff is not None:
+            return self._ensembled_action(self._decode_history())
         if not self._action_queue:
             chunk = self._decode_history()[:, : self.config.n_action_steps]  # (B, n_action_steps, A)
             self._action_queue.extend(chunk.transpose(0, 1))
         return self._action_queue.popleft()
+
+    def _ensembled_action(self, chunk: Tensor) -> Tensor:
+        """The weighted mean of what the last ``chunk_size`` chunks (newest: ``chunk``, (B, chunk_size, A))
+        predicted for the current step; the i-th oldest prediction weighs exp(-coeff * i)."""
+        self._recent_chunks.append(chunk)
+        n = len(self._recent_chunks)
+        # The chunk predicted j steps ago holds this step's action at index j; oldest first.
+        predictions = torch.stack([self._recent_chunks[n - 1 - j][:, j] for j in reversed(range(n))])  # (n, B, A)
+        weights = torch.exp(-self.config.temporal_ensemble_coeff * torch.arange(n, dtype=chunk.dtype))
+        return torch.einsum("n,nba->ba", weights / weights.sum(), predictions)
 
     @torch.inference_mode()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
