@@ -9,6 +9,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from bench.synthetic import make_synthetic_track_dataset
 from lerobot_mate.feature_keys import image_key
+from lerobot_mate import frame_cache
 from lerobot_mate.frame_cache import FRAME_CACHE, FRAME_CACHE_ENV
 from lerobot_mate.video_decoding import torchcodec_loads
 
@@ -38,10 +39,10 @@ def empty_cache(monkeypatch):
     FRAME_CACHE.clear()
 
 
-def open_dataset(root, backend) -> LeRobotDataset:
+def open_dataset(root, backend, episodes=None) -> LeRobotDataset:
     # A 3-step history: the first frames of each episode clamp to its start, in files holding 3 episodes.
     window = {image_key(cam): [-0.2, -0.1, 0.0] for cam in CAMERAS}
-    return LeRobotDataset(REPO_ID, root=root, video_backend=backend, delta_timestamps=window)
+    return LeRobotDataset(REPO_ID, root=root, video_backend=backend, delta_timestamps=window, episodes=episodes)
 
 
 def all_frames(dataset) -> list[torch.Tensor]:
@@ -89,6 +90,28 @@ def test_timestamp_between_frames_raises_lerobot_error_naming_the_video(roots, b
     with pytest.raises(video_utils.FrameTimestampError, match=str(path.name)):
         video_utils.decode_video_frames(path, [0.3, 0.45], 1e-4, backend)
     assert FRAME_CACHE.nbytes == FILE_NBYTES  # answered from memory, not by LeRobot's decoder
+
+
+TORCHCODEC = BACKENDS[1]
+
+
+@pytest.mark.parametrize("backend", [TORCHCODEC])
+def test_torchcodec_decodes_only_the_blocks_a_subset_of_episodes_reads(roots, backend, monkeypatch):
+    """Episode 1 of 3 (file frames 8-15) in blocks of 5 frames: blocks 1-3 (frames 5-19) are decoded, the same
+    frames as LeRobot's; with room for less than those blocks, LeRobot decodes every sample."""
+    monkeypatch.setattr(frame_cache, "BLOCK_FRAMES", 5)
+    with monkeypatch.context() as patch:
+        patch.setenv(FRAME_CACHE_ENV, "0")
+        reference = all_frames(open_dataset(roots[0], backend, episodes=[1]))
+    assert FRAME_CACHE.nbytes == 0
+    frame_nbytes = 3 * 32 * 32
+    assert_same(all_frames(open_dataset(roots[0], backend, episodes=[1])), reference)
+    assert FRAME_CACHE.nbytes == len(CAMERAS) * 15 * frame_nbytes < len(CAMERAS) * FILE_NBYTES
+
+    FRAME_CACHE.clear()
+    monkeypatch.setenv(FRAME_CACHE_ENV, str(4 * frame_nbytes / 2**20))  # less than one block
+    assert_same(all_frames(open_dataset(roots[0], backend, episodes=[1])), reference)
+    assert FRAME_CACHE.nbytes == 0
 
 
 def test_files_over_the_size_limit_are_decoded_by_lerobot(roots, monkeypatch):
