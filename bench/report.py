@@ -9,6 +9,7 @@ matched Table 2 presets) and are labelled so.
 
 import collections
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,19 @@ COST_WIDTHS = ((128, 512), (384, 1536))
 OLD_PROTOCOL = ("old protocol: per-task rates only, 5 episodes on env seeds tied to the training seed, "
                 "presets before the matched Table 2 rows (unmatched presets)")  # fmt: skip
 PAIRED_PROTOCOL = "paired protocol: per-episode results on one shared list of evaluation seeds"
+# The table-tennis comparisons of scripts/compare_action_execution.py (benchmarks/pingpong_execution_<purpose>.json)
+_REEVALUATED = ("The trained policies above, each evaluated again with the `--policy.*` execution flags of the setting "
+                "(nothing retrained). Settings are chosen on the validation serves, then evaluated once on the "
+                "evaluation serves.")  # fmt: skip
+EXECUTION_SECTIONS = {
+    "validation": ("### Executing the chunks, validation serves (`scripts/compare_action_execution.py`)", "", _REEVALUATED),
+    "evaluation": ("### Executing the chunks, evaluation serves (`scripts/compare_action_execution.py`)", "", _REEVALUATED),
+    "demos": ("### Return rate against demonstrations (`scripts/compare_action_execution.py`)", "",
+              "MATE-guided policies of the recipe trained on the first 10, 50, 200 or 400 recorded demos (the "
+              "rest of the recipe unchanged: 12000 steps, so fewer demos are more epochs), executed with temporal "
+              "ensembling (the 200- and 400-demo runs were trained before it became the recipe's default and are "
+              "evaluated with its flags; nothing retrained)."),
+}  # fmt: skip
 FIGURES = {
     "routing_load.png": "Fig. 4 layout: route and processed load of the trajectory model over training, without "
     "(MM-MoE: linear router, tau = 1, no noise) and with (MATE: cosine router, learnable tau, noise) T/N.",
@@ -348,7 +362,10 @@ def execution_table(data: dict) -> list[str]:
     out = [f"Episodes: env seeds {data['seed']}-{end}, the same for every row.", "",
            f"| recipe | setting | seeds | success % [95% interval] | per seed | misses | vs {reference} (paired) | "
            "eval min |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    for recipe, group in sorted(groups.items()):
+    def natural(recipe: str) -> list:  # policy_mate_d50 before policy_mate_d200
+        return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", recipe)]
+
+    for recipe, group in sorted(groups.items(), key=lambda item: natural(item[0])):
         seeds = sorted(group)
         for setting in settings:
             results = [group[seed][setting] for seed in seeds]
@@ -385,10 +402,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
     table_tennis = (pingpong_section(pingpong["runs"], pingpong.get("probe"), pingpong.get("expert"))
                     if pingpong and pingpong.get("runs") else [])  # fmt: skip
     for purpose, data in (pingpong or {}).get("execution", {}).items():
-        table_tennis += [f"### Executing the chunks, {purpose} serves (`scripts/compare_action_execution.py`)", "",
-                         "The trained policies above, each evaluated again with the `--policy.*` execution flags of "
-                         "the setting (nothing retrained). Settings are chosen on the validation serves, then "
-                         "evaluated once on the evaluation serves.", "", *execution_table(data), ""]  # fmt: skip
+        table_tennis += [*EXECUTION_SECTIONS[purpose], "", *execution_table(data), ""]
     if not cells:
         return "\n".join([*out, "No finished cells yet.", "", *table_tennis])
     for suite, profile, label in sorted({(c["suite"], c["profile"]["name"], protocol(c)) for c in cells}):

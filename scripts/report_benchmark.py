@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 
-from bench.report import load_cells, load_curve_points, render_report  # noqa: E402
+from bench.report import EXECUTION_SECTIONS, load_cells, load_curve_points, render_report  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -31,7 +31,7 @@ def main() -> None:
     pingpong = {name: json.loads(path.read_text()) if path.is_file() else None
                 for name, path in (("runs", args.pingpong), ("probe", benchmarks / "pingpong_probe.json"),
                                    ("expert", benchmarks / "pingpong_expert_eval_seeds.json"))}  # fmt: skip
-    pingpong["execution"] = {purpose: json.loads(path.read_text()) for purpose in ("validation", "evaluation")
+    pingpong["execution"] = {purpose: json.loads(path.read_text()) for purpose in EXECUTION_SECTIONS
                              if (path := benchmarks / f"pingpong_execution_{purpose}.json").is_file()}  # fmt: skip
     report = render_report(load_cells(args.cells), figures_dir=args.out.parent, expert=expert,
                            curve_points=load_curve_points(args.cells), pingpong=pingpong)
