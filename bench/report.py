@@ -239,6 +239,19 @@ def _return_rate(successes: list[list[int]]) -> "stats.Estimate":
     return rate
 
 
+def _paired_by_seed(a: dict[int, list[int]], b: dict[int, list[int]]) -> "stats.Comparison":
+    """"a > b" judged on per-episode successes (one list per training seed) of the seeds both have, paired."""
+    seeds = sorted(a.keys() & b.keys())
+    x_a, x_b = (np.asarray([group[seed] for seed in seeds], float)[:, None, :] for group in (a, b))
+    return stats.compare(x_a, x_b, ">", paired=True)
+
+
+def _judged(d: "stats.Comparison", a: str, b: str, episodes: str) -> str:
+    """The verdict of "a > b" with the difference, its interval and what it rests on."""
+    return (f"**{d.verdict}** ({a} - {b} = {d.difference.mean:+.1f} points, 95% interval [{d.difference.low:+.1f}, "
+            f"{d.difference.high:+.1f}]; {d.seeds} seed(s) x {d.episodes} {episodes}, paired)")  # fmt: skip
+
+
 def _misses(counts: dict[str, int]) -> str:
     """The miss-class columns of a table-tennis row from its outcome counts."""
     from lerobot_mate.envs.pingpong.outcomes import MISSES
@@ -299,13 +312,8 @@ def pingpong_section(runs: dict, probe: dict | None = None, expert: dict | None 
         mate, base = groups.get((recipe, "mate", demos)), groups.get((recipe, "baseline", demos))
         if not mate or not base:
             continue
-        mate, base = ({r["seed"]: r["success"] for r in group} for group in (mate, base))
-        seeds = sorted(mate.keys() & base.keys())
-        d = stats.compare(*(np.asarray([group[s] for s in seeds], float)[:, None, :] for group in (mate, base)), ">",
-                          paired=True)  # fmt: skip
-        out.append(f"- MATE-guided > dense-guided ({recipe}, {demos} demos): **{d.verdict}** (mate - baseline = "
-                   f"{d.difference.mean:+.1f} points, 95% interval [{d.difference.low:+.1f}, {d.difference.high:+.1f}]; "
-                   f"{len(seeds)} seed(s) x {d.episodes} serves, paired).")  # fmt: skip
+        d = _paired_by_seed(*({r["seed"]: r["success"] for r in group} for group in (mate, base)))
+        out.append(f"- MATE-guided > dense-guided ({recipe}, {demos} demos): {_judged(d, 'mate', 'baseline', 'serves')}.")
     if runs.get("track_models"):
         out += ["", "Trajectory models (LK labels of the action-free videos), error against the simulator's ball and "
                 "paddle tracks on 10 held-out videos (`scripts/eval_track_model.py`):", "",
@@ -340,15 +348,9 @@ def _seed_groups(runs: dict[str, dict]) -> dict[str, dict[int, dict]]:
     return groups
 
 
-def _paired(a: dict[int, dict], b: dict[int, dict], setting_a: str, setting_b: str) -> "stats.Comparison":
-    seeds = sorted(a.keys() & b.keys())
-    x_a, x_b = (np.asarray([g[s][setting]["success"] for s in seeds], float)[:, None, :]
-                for g, setting in ((a, setting_a), (b, setting_b)))  # fmt: skip
-    return stats.compare(x_a, x_b, ">", paired=True)
-
-
-def _difference(d: "stats.Comparison") -> str:
-    return f"{d.difference.mean:+.1f} [{d.difference.low:+.1f}, {d.difference.high:+.1f}] {d.verdict}"
+def _natural(name: str) -> list:
+    """Sort key that puts policy_mate_d50 before policy_mate_d200."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
 
 
 def execution_table(data: dict) -> list[str]:
@@ -362,16 +364,19 @@ def execution_table(data: dict) -> list[str]:
     out = [f"Episodes: env seeds {data['seed']}-{end}, the same for every row.", "",
            f"| recipe | setting | seeds | success % [95% interval] | per seed | misses | vs {reference} (paired) | "
            "eval min |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    def natural(recipe: str) -> list:  # policy_mate_d50 before policy_mate_d200
-        return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", recipe)]
+    def successes(group: dict[int, dict], setting: str) -> dict[int, list[int]]:
+        return {seed: run[setting]["success"] for seed, run in group.items()}
 
-    for recipe, group in sorted(groups.items(), key=lambda item: natural(item[0])):
+    for recipe, group in sorted(groups.items(), key=lambda item: _natural(item[0])):
         seeds = sorted(group)
         for setting in settings:
             results = [group[seed][setting] for seed in seeds]
-            _, rate = stats.estimate(np.asarray([r["success"] for r in results], float)[:, None, :])
+            rate = _return_rate([r["success"] for r in results])
             misses = collections.Counter(o for r in results for o in (r["outcomes"] or []) if o != "returned")
-            versus = "-" if setting == reference else _difference(_paired(group, group, setting, reference))
+            versus = "-"
+            if setting != reference:
+                d = _paired_by_seed(successes(group, setting), successes(group, reference))
+                versus = f"{d.difference.mean:+.1f} [{d.difference.low:+.1f}, {d.difference.high:+.1f}] {d.verdict}"
             per_seed = " / ".join(f"{100 * np.mean(r['success']):.0f}" for r in results)
             minutes = np.mean([r["eval_s"] for r in results]) / 60
             out.append(f"| {recipe} | {setting} (`{' '.join(data['settings'][setting]) or 'as trained'}`) | "
@@ -381,10 +386,8 @@ def execution_table(data: dict) -> list[str]:
         a, b = data["versus"]
         out.append("")
         for setting in settings:
-            d = _paired(groups[a], groups[b], setting, setting)
-            out.append(f"- {a} > {b}, {setting}: **{d.verdict}** ({a} - {b} = {d.difference.mean:+.1f} points, 95% "
-                       f"interval [{d.difference.low:+.1f}, {d.difference.high:+.1f}]; {d.seeds} seed(s) x "
-                       f"{d.episodes} episodes, paired).")  # fmt: skip
+            d = _paired_by_seed(successes(groups[a], setting), successes(groups[b], setting))
+            out.append(f"- {a} > {b}, {setting}: {_judged(d, a, b, 'episodes')}.")
     return [*out, "", f"- command: `{data['command']}`"]
 
 

@@ -176,19 +176,17 @@ def candidate_frames(video: "DecodedVideo | BlockDecodedVideo", timestamps: list
 
 
 def frames_at(
-    video: "DecodedVideo | BlockDecodedVideo", timestamps: list[float], tolerance_s: float, backend: str, video_path
-) -> torch.Tensor | None:
+    video: "DecodedVideo | BlockDecodedVideo", timestamps: list[float], candidates: torch.Tensor, tolerance_s: float,
+    backend: str, video_path,
+) -> torch.Tensor:
     """The frames LeRobot's ``backend`` returns for ``timestamps`` (float32 (T, 3, H, W) in [0, 1]), picked
-    from ``video``; None where that backend would not reach a frame (LeRobot's decoder then says why).
+    from ``video`` among ``candidates`` (``candidate_frames``, decoded).
 
     torchcodec: LeRobot decodes frame ``round(ts * average_fps)`` of each timestamp and takes, per timestamp,
     the nearest of those. pyav: it decodes from the key frame before the first timestamp to the first frame
     at or after the last and takes the nearest; no frame outside that span is nearer, so the nearest of the
     whole file is the same. Distances are float32 as in LeRobot, so the tolerance check decides alike.
     """
-    candidates = candidate_frames(video, timestamps, backend)
-    if candidates is None:
-        return None
     query_ts = torch.tensor(timestamps)
     loaded_ts = video.pts_of(candidates).to(torch.float32)
     distance, nearest = (query_ts[:, None] - loaded_ts[None, :]).abs().min(1)
@@ -238,7 +236,7 @@ class FrameCache:
                 self.nbytes -= before
                 return None
             self.nbytes += video.nbytes - before
-        return frames_at(video, timestamps, tolerance_s, backend, video_path) if decoded else None
+        return frames_at(video, timestamps, candidates, tolerance_s, backend, video_path) if decoded else None
 
     def video(self, video_path, backend: str) -> DecodedVideo | BlockDecodedVideo | None:
         """The file's entry (PyAV: decoded whole now if it fits); None where it is not cached."""
