@@ -14,6 +14,7 @@ once. A cell records every episode's success and steps to success (``per_episode
 
 import fcntl
 import json
+import math
 import os
 import platform
 import subprocess
@@ -48,8 +49,9 @@ class Profile:
 
     ``eval_batch_size`` episodes run side by side in one vector env (LeRobot's batched evaluation), each env
     in a process of its own with ``eval_async_envs`` (``--eval.use_async_envs``);
-    ``curve_every`` > 0 saves a checkpoint every that many policy steps and :meth:`Grid.run_curve`
-    evaluates each on ``validation_episodes`` episodes per task. ``heldout_videos`` action-free videos per task,
+    ``curve_steps`` lists the policy-step budgets of a learning curve: one run of ``policy_steps`` (the
+    largest) saves a checkpoint at each, and :meth:`Grid.run_curve` evaluates each on ``validation_episodes``
+    episodes per task. ``heldout_videos`` action-free videos per task,
     recorded with another seed, measure every trajectory model's track error (:meth:`Grid.track_error`)."""
 
     name: str
@@ -69,7 +71,7 @@ class Profile:
     eval_batch_size: int = 1
     eval_async_envs: bool = False
     validation_episodes: int = 20
-    curve_every: int = 0
+    curve_steps: tuple[int, ...] = ()
     stage1_from: str | None = None  # a profile whose datasets and trajectory models this one reuses
     heldout_videos: int = 5
 
@@ -102,6 +104,14 @@ CPU = Profile(
                            scheduler_warmup_steps=40),
 )  # fmt: skip
 
+# Learning curves: one long stage-2 run per variant, checkpoints at doubling budgets up to 3200 steps (about
+# the 60 minutes a stage-2 run may take on one core), each evaluated on 20 validation episodes per task; the
+# cpu profiles' budgets are read off these curves. LeRobot fits the cosine learning-rate decay to the run's
+# steps, so an earlier checkpoint is this run part-way through its decay, not an annealed run of that length: the
+# curve understates the shorter budgets, and a budget where it has flattened is safe.
+CURVES = replace(CPU, name="cpu_curves", policy_steps=3200, curve_steps=(200, 400, 800, 1600, 3200),
+                 stage1_from="cpu_paired")
+
 PROFILES = {
     "toy": Profile(
         name="toy", n_demos=2, n_videos=2, heldout_videos=1, image_size=32, episode_length=10, eval_episodes=1,
@@ -131,9 +141,11 @@ PROFILES = {
     # Same data and trajectory models as cpu_paired, 4x the policy steps: does guidance pay off once stage 2
     # has trained longer?
     "cpu_paired_long": replace(CPU, name="cpu_paired_long", policy_steps=1600, stage1_from="cpu_paired"),
-    # Learning curves: one long stage-2 run per variant, a checkpoint every 400 steps (8 budgets), each
-    # evaluated on 20 validation episodes per task; the cpu profiles' budgets are read off these curves.
-    "cpu_curves": replace(CPU, name="cpu_curves", policy_steps=3200, curve_every=400, stage1_from="cpu_paired"),
+    "cpu_curves": CURVES,
+    # Study arms on the learning-curve harness, each one change to cpu_curves (same data and trajectory models):
+    # ACT's action chunking with temporal ensembling (10-step chunks, a prediction every step).
+    "cpu_curves_chunks": replace(CURVES, name="cpu_curves_chunks", policy_flags=(
+        *CURVES.policy_flags, *_flags("", chunk_size=10, n_action_steps=1, temporal_ensemble_coeff=0.01))),
     "paper": Profile(
         name="paper", n_demos=10, n_videos=50, image_size=128, episode_length=500, eval_episodes=20,
         eval_batch_size=EVAL_BATCH_SIZE,
@@ -272,22 +284,23 @@ class Grid:
         if track_dir is not None:
             flags.append(f"--policy.track_model_path={track_dir}")
         out = self.cell_dir(suite, profile, variant, seed) / "train"
-        save_freq = profile.curve_every or max(1, profile.policy_steps // 4)
+        save_freq = math.gcd(*profile.curve_steps) if profile.curve_steps else max(1, profile.policy_steps // 4)
         policy_dir, policy_seconds = self.train(variant.policy_type, demos, out, profile.policy_steps, profile, seed,
                                                 flags, save_freq=save_freq)  # fmt: skip
         return policy_dir, track_dir, {"track_model": track_seconds, "policy": policy_seconds}, routing
 
     def run_curve(self, suite_name: str, profile: Profile, variant_name: str, seed: int) -> list[dict]:
-        """Learning curve: every ``curve_every`` policy steps, success on the validation seeds, one JSON per point.
+        """Learning curve: at each of ``curve_steps``, success on the validation seeds, one JSON per point.
 
         Each point's training minutes assume the policy steps cost alike (total policy seconds x step / steps).
         Finished points are skipped, so an interrupted curve continues where it stopped."""
-        if not profile.curve_every:
-            raise ValueError(f"profile {profile.name!r} has curve_every=0: it saves no checkpoints to evaluate")
+        if not profile.curve_steps or max(profile.curve_steps) != profile.policy_steps:
+            raise ValueError(f"profile {profile.name!r}: curve_steps {profile.curve_steps} must end at its "
+                             f"policy_steps ({profile.policy_steps})")
         suite, variant = _suites()[suite_name], VARIANTS[variant_name]
         policy_dir, _, seconds, _ = self.train_policy(suite, profile, variant, seed)
         points = []
-        for step in range(profile.curve_every, profile.policy_steps + 1, profile.curve_every):
+        for step in sorted(profile.curve_steps):
             path = self.curve_point_path(suite.name, profile.name, variant.name, seed, step)
             if not path.is_file():
                 checkpoint = policy_dir.parents[1] / f"{step:06d}" / "pretrained_model"

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import stats
+from bench.curves import curves
 from bench.moe_cost import cost_table
 from bench.track_error import track_error_table
 
@@ -52,7 +53,8 @@ FIGURES = {
     "without and with T/N, and MM-MoE vs MATE.",
     "expert_assignment.png": "Share of each modality's sub-token assignments that each expert of MATE's "
     "trajectory model receives (0.25 = no preference among 4 experts).",
-    "learning_curves.png": "Success on the validation seeds against training CPU-minutes (`cpu_curves`).",
+    "learning_curves.png": "Validation success (95% band over the episodes) against stage-2 training CPU-minutes "
+    "(`cpu_curves`, `scripts/plot_learning_curves.py`).",
 }
 
 
@@ -189,17 +191,20 @@ def load_curve_points(cells_dir: str | Path) -> list[dict]:
 def _curves(points: list[dict]) -> list[str]:
     """Validation success against training minutes, one table per (suite, profile)."""
     out = []
-    for suite, profile in sorted({(p["suite"], p["profile"]) for p in points}):
-        chosen = [p for p in points if p["suite"] == suite and p["profile"] == profile]
-        steps = sorted({p["policy_steps"] for p in chosen})
+    runs = curves(points)
+    for suite, profile in sorted({(suite, profile) for suite, profile, _, _ in runs}):
+        chosen = {(v, seed): run for (s, p, v, seed), run in runs.items() if (s, p) == (suite, profile)}
+        steps = sorted({c.policy_steps for run in chosen.values() for c in run})
+        episodes = sorted({c.episodes_per_task for run in chosen.values() for c in run})
         out += [f"## {suite}: learning curves (profile `{profile}`, validation seeds)", "",
-                "Success in % on the validation seeds at each policy-step budget (training minutes, trajectory model "
-                "included, in brackets).", "",
+                f"Task-average success in % on the validation seeds ({'/'.join(map(str, episodes))} episodes per task) "
+                "at each policy-step budget, its 95% interval over the episodes (one training seed: seed noise is not "
+                "in it), and in parentheses the stage-2 training minutes (one core) that checkpoint took.", "",
                 "| variant, seed | " + " | ".join(map(str, steps)) + " |", "|---|" + "---|" * len(steps)]  # fmt: skip
-        for variant, seed in sorted({(p["variant"], p["seed"]) for p in chosen}):
-            at = {p["policy_steps"]: p for p in chosen if p["variant"] == variant and p["seed"] == seed}
-            cells = [f"{at[s]['success']:.1f} ({at[s]['train_minutes']:.0f} min)" if s in at else "" for s in steps]
-            out.append(f"| {variant}, {seed} | " + " | ".join(cells) + " |")
+        for (variant, seed), run in sorted(chosen.items()):
+            at = {c.policy_steps: c for c in run}
+            row = [f"{at[s].success} ({at[s].policy_minutes:.0f} min)" if s in at else "" for s in steps]
+            out.append(f"| {variant}, {seed} | " + " | ".join(row) + " |")
         out.append("")
     return out
 
@@ -407,7 +412,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
     for purpose, data in (pingpong or {}).get("execution", {}).items():
         table_tennis += [*EXECUTION_SECTIONS[purpose], "", *execution_table(data), ""]
     if not cells:
-        return "\n".join([*out, "No finished cells yet.", "", *table_tennis])
+        return "\n".join([*out, "No finished cells yet.", "", *_curves(curve_points or []), *table_tennis])
     for suite, profile, label in sorted({(c["suite"], c["profile"]["name"], protocol(c)) for c in cells}):
         chosen = [c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile and protocol(c) == label]
         example = chosen[0]

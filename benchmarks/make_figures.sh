@@ -23,4 +23,6 @@ for task in button-press-v3 drawer-open-v3; do
         --eval.batch_size=1 --seed=0 --scale=3 --fps=15 --gif=true --output_dir=outputs/benchmark/tracks_video
     cp outputs/benchmark/tracks_video/${task}_episode0_corner.gif benchmarks/tracks_${task}_corner.gif
 done
+# validation success against stage-2 CPU-minutes (benchmark_fewdemo.py --curves)
+$py scripts/plot_learning_curves.py --cells benchmarks/cells --out benchmarks/learning_curves.png
 $py scripts/report_benchmark.py

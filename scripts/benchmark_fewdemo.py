@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
-from bench.grid import PROFILES, VARIANTS, Grid  # noqa: E402
+from bench.grid import PROFILES, VARIANTS, Grid, _suites  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -36,16 +36,22 @@ def main() -> None:
                         help="torch threads per training/eval run; on 2 cores two grid processes with --threads 1 "
                              "finish more cells per hour than one with 2 threads (they share stages through locks)")
     parser.add_argument("--curves", action="store_true",
-                        help="learning curves (a profile with curve_every > 0) instead of cells")
+                        help="learning curves (a profile with curve_steps) instead of cells")
     parser.add_argument("--track_models_only", action="store_true",
-                        help="train only the variants' trajectory models (their telemetry feeds the routing plots)")
+                        help="train only the variants' trajectory models (their telemetry feeds the routing plots) "
+                             "and measure each one's track error on the held-out videos")
     args = parser.parse_args()  # fmt: skip
     grid = Grid(work=args.work, cells=args.cells, tracker=args.tracker, threads=args.threads)
     if args.track_models_only:
         for suite in args.suite:
             for variant in args.variants:
-                track_dir, _, _ = grid.track_model(suite, PROFILES[args.profile], variant)
-                print(f"[grid] {suite} {variant}: trajectory model {track_dir}")
+                profile, preset = PROFILES[args.profile], VARIANTS[variant].track_preset
+                track_dir, _, _ = grid.track_model(suite, profile, variant)
+                if track_dir is None:
+                    parser.error(f"variant {variant!r} has no trajectory model")
+                error = grid.track_error(_suites()[suite], profile, preset, track_dir)["all"]
+                print(f"[grid] {suite} {variant}: trajectory model {track_dir}, held-out track error median "
+                      f"{error['median_px']:.2f} px, p90 {error['p90_px']:.2f} px")
         return
     # Seed-major order: every variant gets its first seed before any gets a third.
     for seed in args.seeds:

@@ -55,7 +55,7 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     assert "Trajectory models on held-out videos" in report and "| mate | " in report.split("held-out videos")[1]
 
     # a toy learning curve on the same recordings: a checkpoint per step, each on the validation seeds, resumable
-    curve = replace(PROFILES["toy"], name="toy_curve", stage1_from="toy", curve_every=1, validation_episodes=2)
+    curve = replace(PROFILES["toy"], name="toy_curve", stage1_from="toy", curve_steps=(1, 2), validation_episodes=2)
     points = grid.run_curve("metaworld", curve, "bc", seed=0)
     assert [p["policy_steps"] for p in points] == [1, 2]
     assert points[0]["per_episode"]["reach-v3"]["seeds"] == [VALIDATION_SEED_START, VALIDATION_SEED_START + 1]

@@ -152,3 +152,31 @@ def test_execution_table_groups_seeds_and_judges_settings_and_recipes_paired():
                      r"\+0\.0 \[\+0\.0, \+0\.0\] not resolved \|", table)
     assert "| policy_mate_d400 | chunks (`as trained`) | 2 | 60.0" in table
     assert "policy_mate_d400 > policy_baseline_d400, ensemble: **holds** (policy_mate_d400 - policy_baseline_d400 = +30.0" in table
+
+
+def _curve_point(variant: str, step: int, minutes: float, successes: dict[str, list[int]]) -> dict:
+    return {"suite": "metaworld", "profile": "cpu_curves", "variant": variant, "seed": 0, "policy_steps": step,
+            "train_minutes": minutes + 5.0, "policy_minutes": minutes,
+            "per_episode": {t: {"success": s} for t, s in successes.items()}}  # fmt: skip
+
+
+def test_learning_curves_give_each_checkpoint_its_average_and_interval_in_step_order(tmp_path):
+    from bench.curves import curves, plot_curves
+
+    points = [  # written out of order, as the files of two runs are listed
+        _curve_point("mate", 400, 20.0, {TASKS[0]: [1] * 20, TASKS[1]: [1] * 10 + [0] * 10}),  # 75%
+        _curve_point("mate", 200, 10.0, {TASKS[0]: [1] * 5 + [0] * 15, TASKS[1]: [0] * 20}),  # 12.5%
+        _curve_point("bc", 200, 8.0, {TASKS[0]: [0] * 20, TASKS[1]: [0] * 20}),
+    ]
+    runs = curves(points)
+    mate = runs[("metaworld", "cpu_curves", "mate", 0)]
+    assert [c.policy_steps for c in mate] == [200, 400] and [c.success.mean for c in mate] == [12.5, 75.0]
+    assert all(c.success.low < c.success.mean < c.success.high for c in mate) and mate[0].episodes_per_task == 20
+    bc = runs[("metaworld", "cpu_curves", "bc", 0)][0].success
+    assert (bc.mean, bc.low, bc.high) == (0.0, 0.0, 0.0)
+    table = render_report([], curve_points=points)  # curves are reported before any cell has finished
+    assert f"| mate, 0 | {mate[0].success} (10 min) | {mate[1].success} (20 min) |" in table
+    assert "| bc, 0 | 0.0 [0.0, 0.0] (8 min) |  |" in table and "20 episodes per task" in table
+    assert plot_curves(points, tmp_path / "curves.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="bc step 200: tasks differ in episodes"):
+        curves([_curve_point("bc", 200, 8.0, {TASKS[0]: [0] * 20, TASKS[1]: [0] * 19})])

@@ -1,0 +1,73 @@
+"""Learning curves of :meth:`bench.grid.Grid.run_curve`: validation success against training CPU-minutes.
+
+Each point is one checkpoint of one training run (variant, seed), evaluated on the validation seeds; its
+interval is the bootstrap of :func:`bench.stats.estimate` over that point's episodes (one training seed, so
+the interval holds episode noise only, not seed noise).
+
+    python scripts/plot_learning_curves.py --cells benchmarks/cells --out benchmarks/learning_curves.png
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bench.stats import Estimate, estimate
+
+
+@dataclass(frozen=True)
+class CurvePoint:
+    policy_steps: int
+    train_minutes: float  # trajectory model included
+    policy_minutes: float
+    episodes_per_task: int
+    success: Estimate  # the task average
+
+
+def curves(points: list[dict]) -> dict[tuple[str, str, str, int], list[CurvePoint]]:
+    """(suite, profile, variant, seed) -> its points in step order, each with the interval of its task average."""
+    runs: dict[tuple[str, str, str, int], list[CurvePoint]] = {}
+    for p in sorted(points, key=lambda p: p["policy_steps"]):
+        tasks = sorted(p["per_episode"])
+        lengths = {len(p["per_episode"][t]["success"]) for t in tasks}
+        if len(lengths) != 1:
+            raise ValueError(f"curve point {p['variant']} step {p['policy_steps']}: tasks differ in episodes {lengths}")
+        x = np.asarray([[p["per_episode"][t]["success"] for t in tasks]], dtype=float)  # (1 seed, T, N)
+        _, average = estimate(x)
+        key = (p["suite"], p["profile"], p["variant"], p["seed"])
+        runs.setdefault(key, []).append(CurvePoint(p["policy_steps"], p["train_minutes"], p["policy_minutes"],
+                                                   lengths.pop(), average))  # fmt: skip
+    return runs
+
+
+def plot_curves(points: list[dict], out: Path) -> Path:
+    """One panel per suite: each run's validation success (95% band) against its stage-2 CPU-minutes, runs of
+    the study's profiles (e.g. ``cpu_curves_chunks``) beside those of ``cpu_curves``."""
+    from bench.routing_analysis import _pyplot
+
+    runs = curves(points)
+    suites = sorted({suite for suite, _, _, _ in runs})
+    if not suites:
+        raise ValueError("no learning-curve points to plot")
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(suites), figsize=(7 * len(suites), 4.5), squeeze=False)
+    for ax, suite in zip(axes[0], suites, strict=True):
+        chosen = {key: run for key, run in sorted(runs.items()) if key[0] == suite}
+        for (_, profile, variant, seed), run in chosen.items():
+            minutes = [c.policy_minutes for c in run]
+            label = f"{variant}, {profile} (seed {seed})"
+            line = ax.plot(minutes, [c.success.mean for c in run], marker="o", label=label)[0]
+            ax.fill_between(minutes, [c.success.low for c in run], [c.success.high for c in run],
+                            color=line.get_color(), alpha=0.15)  # fmt: skip
+        episodes = sorted({c.episodes_per_task for run in chosen.values() for c in run})
+        ax.set_title(f"{suite}: validation seeds, {'/'.join(map(str, episodes))} episodes per task")
+        ax.set_xlabel("stage-2 training CPU-minutes (one core)")
+        ax.set_ylabel("success, task average (%)")
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper left", fontsize="small")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
