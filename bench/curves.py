@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.stats import Estimate, estimate
+from bench.stats import Comparison, Estimate, compare, estimate
 
 
 @dataclass(frozen=True)
@@ -22,6 +22,8 @@ class CurvePoint:
     policy_minutes: float
     episodes_per_task: int
     success: Estimate  # the task average
+    tasks: tuple[str, ...]
+    successes: np.ndarray  # (tasks, episodes) 0/1 in validation-seed order
 
 
 def curves(points: list[dict]) -> dict[tuple[str, str, str, int], list[CurvePoint]]:
@@ -36,8 +38,39 @@ def curves(points: list[dict]) -> dict[tuple[str, str, str, int], list[CurvePoin
         _, average = estimate(x)
         key = (p["suite"], p["profile"], p["variant"], p["seed"])
         runs.setdefault(key, []).append(CurvePoint(p["policy_steps"], p["train_minutes"], p["policy_minutes"],
-                                                   lengths.pop(), average))  # fmt: skip
+                                                   lengths.pop(), average, tuple(tasks), x[0]))  # fmt: skip
     return runs
+
+
+@dataclass(frozen=True)
+class StudyRow:
+    """One study arm (a profile that changes one thing in the reference profile) against the reference run of
+    the same variant and seed, both at the arm's largest budget, paired on the validation episodes."""
+
+    suite: str
+    variant: str
+    seed: int
+    arm: str
+    policy_steps: int
+    arm_point: CurvePoint
+    reference_point: CurvePoint
+    comparison: Comparison  # arm - reference, claim "arm > reference"
+
+
+def study_rows(points: list[dict], reference: str = "cpu_curves") -> list[StudyRow]:
+    """Every arm whose reference run (``reference`` profile, same suite, variant and seed) has its budget."""
+    runs = curves(points)
+    rows = []
+    for (suite, profile, variant, seed), run in sorted(runs.items()):
+        base = {c.policy_steps: c for c in runs.get((suite, reference, variant, seed), [])}
+        if profile == reference or run[-1].policy_steps not in base:
+            continue
+        arm, ref = run[-1], base[run[-1].policy_steps]
+        if arm.tasks != ref.tasks:
+            raise ValueError(f"{profile} and {reference} ({variant}, seed {seed}) were evaluated on different tasks")
+        comparison = compare(arm.successes[None], ref.successes[None], ">", paired=True)
+        rows.append(StudyRow(suite, variant, seed, profile, arm.policy_steps, arm, ref, comparison))
+    return rows
 
 
 def plot_curves(points: list[dict], out: Path) -> Path:

@@ -293,14 +293,15 @@ class Grid:
         """Learning curve: at each of ``curve_steps``, success on the validation seeds, one JSON per point.
 
         Each point's training minutes assume the policy steps cost alike (total policy seconds x step / steps).
-        Finished points are skipped, so an interrupted curve continues where it stopped."""
+        Finished points are skipped, so an interrupted curve continues where it stopped; the largest budget is
+        evaluated first. Returns the points in step order."""
         if not profile.curve_steps or max(profile.curve_steps) != profile.policy_steps:
             raise ValueError(f"profile {profile.name!r}: curve_steps {profile.curve_steps} must end at its "
                              f"policy_steps ({profile.policy_steps})")
         suite, variant = _suites()[suite_name], VARIANTS[variant_name]
         policy_dir, _, seconds, _ = self.train_policy(suite, profile, variant, seed)
         points = []
-        for step in sorted(profile.curve_steps):
+        for step in sorted(profile.curve_steps, reverse=True):  # the full budget first: it matters most if cut short
             path = self.curve_point_path(suite.name, profile.name, variant.name, seed, step)
             if not path.is_file():
                 checkpoint = policy_dir.parents[1] / f"{step:06d}" / "pretrained_model"
@@ -321,7 +322,7 @@ class Grid:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 path.write_text(json.dumps(point, indent=2) + "\n")
             points.append(json.loads(path.read_text()))
-        return points
+        return points[::-1]
 
     def track_model(self, suite_name: str, profile: Profile, variant_name: str) -> tuple[Path | None, float, dict]:
         """The variant's trained trajectory model (None without tracks), its training seconds and final routing."""

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import stats
-from bench.curves import curves
+from bench.curves import curves, study_rows
 from bench.moe_cost import cost_table
 from bench.track_error import track_error_table
 
@@ -205,6 +205,37 @@ def _curves(points: list[dict]) -> list[str]:
             at = {c.policy_steps: c for c in run}
             row = [f"{at[s].success} ({at[s].policy_minutes:.0f} min)" if s in at else "" for s in steps]
             out.append(f"| {variant}, {seed} | " + " | ".join(row) + " |")
+        out.append("")
+    return out
+
+
+def _arm_change(arm: str, reference: str) -> str:
+    """The policy flags an arm's profile sets beyond its reference's (what the arm changes)."""
+    from bench.grid import PROFILES
+
+    if arm not in PROFILES:
+        return f"`{arm}`"
+    base = set(PROFILES[reference].policy_flags)
+    extra = [flag.removeprefix("--policy.") for flag in PROFILES[arm].policy_flags if flag not in base]
+    return f"`{arm}`: " + ", ".join(f"`{flag}`" for flag in extra)
+
+
+def _study(points: list[dict], reference: str = "cpu_curves") -> list[str]:
+    """The policy-quality study: each arm against the reference run at the arm's largest budget, paired."""
+    rows = study_rows(points, reference)
+    out = []
+    for suite in sorted({r.suite for r in rows}):
+        out += [f"## {suite}: what each change buys (learning-curve harness, validation seeds)", "",
+                f"Each arm changes one thing in `{reference}`; both runs at the same policy-step budget, paired on the "
+                "same validation episodes (95% interval of the difference over the episodes, one training seed).", "",
+                "| change | variant, seed | steps | success % | reference % | change - reference | stage-2 min (arm / "
+                "reference) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+        for r in (r for r in rows if r.suite == suite):
+            d = r.comparison.difference
+            out.append(f"| {_arm_change(r.arm, reference)} | {r.variant}, {r.seed} | {r.policy_steps} | "
+                       f"{r.arm_point.success} | {r.reference_point.success} | {d.mean:+.1f} [{d.low:+.1f}, "
+                       f"{d.high:+.1f}], {r.comparison.verdict} | {r.arm_point.policy_minutes:.0f} / "
+                       f"{r.reference_point.policy_minutes:.0f} |")  # fmt: skip
         out.append("")
     return out
 
@@ -412,7 +443,8 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
     for purpose, data in (pingpong or {}).get("execution", {}).items():
         table_tennis += [*EXECUTION_SECTIONS[purpose], "", *execution_table(data), ""]
     if not cells:
-        return "\n".join([*out, "No finished cells yet.", "", *_curves(curve_points or []), *table_tennis])
+        return "\n".join([*out, "No finished cells yet.", "", *_curves(curve_points or []), *_study(curve_points or []),
+                          *table_tennis])
     for suite, profile, label in sorted({(c["suite"], c["profile"]["name"], protocol(c)) for c in cells}):
         chosen = [c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile and protocol(c) == label]
         example = chosen[0]
@@ -451,6 +483,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
                 *[f"- command: `{command}`" for command in commands], ""]  # fmt: skip
     out += _budgets(cells)
     out += _curves(curve_points or [])
+    out += _study(curve_points or [])
     out += table_tennis
     if expert is not None:
         seeds = expert["eval_seeds"]

@@ -180,3 +180,21 @@ def test_learning_curves_give_each_checkpoint_its_average_and_interval_in_step_o
     assert plot_curves(points, tmp_path / "curves.png").stat().st_size > 0
     with pytest.raises(ValueError, match="bc step 200: tasks differ in episodes"):
         curves([_curve_point("bc", 200, 8.0, {TASKS[0]: [0] * 20, TASKS[1]: [0] * 19})])
+
+
+def test_study_judges_each_arm_against_its_reference_run_paired_on_the_validation_episodes():
+    from bench.curves import study_rows
+
+    reference = {TASKS[0]: [1] * 10 + [0] * 10, TASKS[1]: [0] * 20}  # 25%
+    better = {TASKS[0]: [1] * 20, TASKS[1]: [1] * 10 + [0] * 10}  # the same successes and 20 more: 75%
+    points = [_curve_point("mate", 200, 10.0, reference), _curve_point("mate", 400, 20.0, reference),
+              {**_curve_point("mate", 400, 21.0, better), "profile": "cpu_curves_chunks"},
+              {**_curve_point("bc", 400, 9.0, better), "profile": "cpu_curves_chunks"}]  # no bc reference: left out
+    (row,) = study_rows(points)
+    assert (row.arm, row.variant, row.policy_steps) == ("cpu_curves_chunks", "mate", 400)
+    assert row.comparison.difference.mean == pytest.approx(50.0) and row.comparison.verdict == "holds"
+    assert row.comparison.difference.low > 30  # paired: only the 20 episodes that differ vary
+    table = render_report([], curve_points=points)
+    assert "what each change buys" in table
+    assert ("| `cpu_curves_chunks`: `chunk_size=10`, `n_action_steps=1`, `temporal_ensemble_coeff=0.01` | mate, 0 | "
+            "400 | 75.0 [") in table and "| 21 / 20 |" in table and "+50.0 [" in table
