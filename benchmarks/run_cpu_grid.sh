@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The `cpu_paired` grid of benchmarks/RESULTS.md on a 2-core machine: two grid processes side by side, one
 # torch thread each (more cells per hour than one process with two threads). Each rerun skips finished cells
-# and reuses finished stages, so run it again to fill the remaining seeds. The old `cpu` / `cpu_long` cells
+# and reuses finished stages, so run it again to fill the remaining seeds. Its budgets come from the learning
+# curves of benchmarks/run_cpu_curves.sh. The old `cpu` / `cpu_long` cells
 # (5 episodes, unmatched presets) stay in benchmarks/cells under their names.
-# Logs: outputs/benchmark/grid_{a,b,curves}.log
+# Logs: outputs/benchmark/grid_{a,b}.log
 set -euo pipefail
 cd "$(dirname "$0")/.."
 grid=(.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu_paired --threads 1)
@@ -26,8 +27,5 @@ mkdir -p outputs/benchmark
 
 wait
 
-# learning curves (one seed, validation seeds): where do the cpu profiles' budgets flatten?
-.venv/bin/python scripts/benchmark_fewdemo.py --profile cpu_curves --threads 2 --curves --suite metaworld \
-    --variants bc baseline mate act diffusion --seeds 0 >outputs/benchmark/grid_curves.log 2>&1
 .venv/bin/python scripts/eval_mw_expert.py --profile cpu_paired
 .venv/bin/python scripts/report_benchmark.py
