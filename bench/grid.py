@@ -386,18 +386,29 @@ class Grid:
 
     def train(self, policy_type: str, dataset: Path, output_dir: Path, steps: int, profile: Profile, seed: int, flags,
               save_freq: int | None = None) -> tuple[Path, float]:  # fmt: skip
+        """Train with ``lerobot-train`` (or reuse the finished run); returns its last checkpoint and its wall
+        seconds. An interrupted run resumes from its last checkpoint, and its seconds then add the time from the
+        first launch to that checkpoint (the steps after it are trained again)."""
         checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
         timing = output_dir.parent / f"{output_dir.name}_seconds.json"
+        launched = output_dir.parent / f"{output_dir.name}_launched.json"
         if checkpoint.is_dir() and timing.is_file():
             return checkpoint, json.loads(timing.read_text())["seconds"]
         if output_dir.exists() and (finished := finished_run_message(output_dir, steps)):  # resuming would train nothing
             raise FileExistsError(f"{finished} Its wall time was not recorded: remove {output_dir} to retrain.")
         if output_dir.exists():  # an interrupted run: LeRobot refuses an existing output_dir
             resume = checkpoint / "train_config.json"
-            cmd = [str(BIN / "lerobot-train"), f"--config_path={resume}", "--resume=true"] if resume.is_file() else None
-            if cmd is None:
+            if not resume.is_file():
                 raise FileExistsError(f"{output_dir} holds an unfinished run without a checkpoint; remove it to retrain.")
+            if not launched.is_file():
+                raise FileExistsError(f"{output_dir} is an interrupted run whose launch time was not recorded "
+                                      f"({launched.name}), so its training time cannot be measured: remove it to retrain.")  # fmt: skip
+            earlier = resume.stat().st_mtime - json.loads(launched.read_text())["launched"]
+            cmd = [str(BIN / "lerobot-train"), f"--config_path={resume}", "--resume=true"]
         else:
+            output_dir.parent.mkdir(parents=True, exist_ok=True)
+            launched.write_text(json.dumps({"launched": time.time()}))
+            earlier = 0.0
             cmd = [
                 str(BIN / "lerobot-train"), f"--policy.type={policy_type}", "--policy.device=cpu",
                 "--policy.push_to_hub=false", f"--dataset.repo_id=local/{dataset.name}", f"--dataset.root={dataset}",
@@ -406,9 +417,9 @@ class Grid:
                 f"--seed={seed}", "--wandb.enable=false", *flags,
             ]  # fmt: skip
         started = time.perf_counter()
-        self._run(cmd, output_dir.parent / f"{output_dir.name}.log")
-        seconds = time.perf_counter() - started
-        timing.write_text(json.dumps({"seconds": seconds}))
+        self._run(cmd, output_dir.parent / f"{output_dir.name}.log", append=earlier > 0)
+        seconds = earlier + time.perf_counter() - started
+        timing.write_text(json.dumps({"seconds": seconds, "resumed": earlier > 0}))
         return checkpoint, seconds
 
     def evaluate(self, policy_dir: Path, suite: Suite, task: str, profile: Profile, seed_start: int, episodes: int,
@@ -443,11 +454,13 @@ class Grid:
             env["LP_NUM_THREADS"] = str(self.threads)
         return env
 
-    def _run(self, cmd: list[str], log_file: Path) -> None:
-        """Run one CLI with its full output in ``log_file``; LeRobot's training-log lines go to the console too."""
+    def _run(self, cmd: list[str], log_file: Path, append: bool = False) -> None:
+        """Run one CLI with its full output in ``log_file`` (after what it holds, with ``append``); LeRobot's
+        training-log lines go to the console too."""
         log_file.parent.mkdir(parents=True, exist_ok=True)
         self.log(f"[grid] $ {' '.join(cmd)}  (log: {log_file})")
-        with log_file.open("w") as log, subprocess.Popen(
+        # line-buffered: a grid killed mid-run keeps the log of what its CLI did up to then
+        with log_file.open("a" if append else "w", buffering=1) as log, subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, errors="replace",
             env=self._env(),
         ) as process:

@@ -14,7 +14,7 @@ import pytest
 import torch
 from test_mate_track import tiny_config
 
-from bench.grid import EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, Grid, Suite
+from bench.grid import EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, Grid, Suite, _suites
 from bench.report import load_cells, render_report
 from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from lerobot_mate.moe import MoEConfig
@@ -174,3 +174,39 @@ def test_toy_pingpong_cell_reports_the_return_rate(tmp_path):
     cell = grid.run_cell("pingpong", PROFILES["toy"], "bc", seed=0)
     assert list(cell["per_task_success"]) == ["pingpong_return"] and cell["eval_episodes_per_task"] == 1
     assert "Ping-pong return rate" in render_report([cell])
+
+
+def test_an_interrupted_training_resumes_and_its_seconds_include_the_part_before(tmp_path):
+    """A grid stopped mid-training (the user's Ctrl-C, a lost machine) resumes from the last checkpoint, and the
+    run's training minutes count the first part too: the curves and the equal-CPU-minutes peers rely on them."""
+    pytest.importorskip("metaworld")
+    import os
+    import signal
+
+    grid = Grid(work=tmp_path / "work", cells=tmp_path / "cells", log=lambda message: None)
+    profile = PROFILES["toy"]
+    demos, _ = grid.datasets(_suites()["metaworld"], profile)
+    out, steps = tmp_path / "run" / "train", 6
+    first = subprocess.Popen(  # the same call in a child process, killed once its second checkpoint is on disk
+        [sys.executable, "-c", "import sys; from pathlib import Path; from bench.grid import Grid, PROFILES; "
+         f"Grid(work=Path(sys.argv[1]), cells=Path(sys.argv[1])).train('mate', Path(sys.argv[2]), Path(sys.argv[3]), "
+         f"{steps}, PROFILES['toy'], 0, ['--policy.use_tracks=false'], save_freq=1)", str(tmp_path / "work"),
+         str(demos), str(out)], cwd=REPO, start_new_session=True, stdout=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not (out / "checkpoints" / "000002" / "pretrained_model" / "train_config.json").is_file():
+        assert first.poll() is None and time.monotonic() < deadline, "the first launch ended before its checkpoint"
+        time.sleep(0.05)
+    os.killpg(first.pid, signal.SIGKILL)
+    first.wait()
+    timing = out.parent / "train_seconds.json"
+    assert not timing.exists() and not (out / "checkpoints" / f"{steps:06d}").exists()
+    launched = json.loads((out.parent / "train_launched.json").read_text())["launched"]
+    before = (out / "checkpoints" / "last" / "pretrained_model" / "train_config.json").stat().st_mtime - launched
+
+    started = time.perf_counter()
+    checkpoint, seconds = grid.train("mate", demos, out, steps, profile, 0, ["--policy.use_tracks=false"], save_freq=1)
+    resumed_part = time.perf_counter() - started
+    assert (checkpoint.parent.resolve().name, json.loads(timing.read_text())["resumed"]) == (f"{steps:06d}", True)
+    assert before > 0 and seconds == pytest.approx(before + resumed_part, abs=0.5)
+    log = (out.parent / "train.log").read_text()  # both launches' output, the first not overwritten
+    assert log.count("Start offline training") == 2
