@@ -94,7 +94,7 @@ def plot_curves(points: list[dict], out: Path) -> Path:
                             color=line.get_color(), alpha=0.15)  # fmt: skip
         episodes = sorted({c.episodes_per_task for run in chosen.values() for c in run})
         ax.set_title(f"{suite}: validation seeds, {'/'.join(map(str, episodes))} episodes per task")
-        ax.set_xlabel("stage-2 training CPU-minutes (one core)")
+        ax.set_xlabel("stage-2 training minutes (one torch thread)")
         ax.set_ylabel("success, task average (%)")
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
