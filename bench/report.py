@@ -199,7 +199,8 @@ def _curves(points: list[dict]) -> list[str]:
         out += [f"## {suite}: learning curves (profile `{profile}`, validation seeds)", "",
                 f"Task-average success in % on the validation seeds ({'/'.join(map(str, episodes))} episodes per task) "
                 "at each policy-step budget, its 95% interval over the episodes (one training seed: seed noise is not "
-                "in it), and in parentheses the stage-2 training wall minutes that checkpoint took (one torch thread, another run beside it on the 2 cores).", "",
+                "in it), and in parentheses the stage-2 training wall minutes that checkpoint took (one torch thread, "
+                "another run beside it on the 2 cores).", "",
                 "| variant, seed | " + " | ".join(map(str, steps)) + " |", "|---|" + "---|" * len(steps)]  # fmt: skip
         for (variant, seed), run in sorted(chosen.items()):
             at = {c.policy_steps: c for c in run}
