@@ -232,10 +232,9 @@ def _study(points: list[dict], reference: str = "cpu_curves") -> list[str]:
                 "| change | variant, seed | steps | success % | reference % | change - reference | stage-2 min (arm / "
                 "reference) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
         for r in (r for r in rows if r.suite == suite):
-            d = r.comparison.difference
             out.append(f"| {_arm_change(r.arm, reference)} | {r.variant}, {r.seed} | {r.policy_steps} | "
-                       f"{r.arm_point.success} | {r.reference_point.success} | {d.mean:+.1f} [{d.low:+.1f}, "
-                       f"{d.high:+.1f}], {r.comparison.verdict} | {r.arm_point.policy_minutes:.0f} / "
+                       f"{r.arm_point.success} | {r.reference_point.success} | {_signed(r.comparison.difference)}, "
+                       f"{r.comparison.verdict} | {r.arm_point.policy_minutes:.0f} / "
                        f"{r.reference_point.policy_minutes:.0f} |")  # fmt: skip
         out.append("")
     return out
@@ -283,10 +282,16 @@ def _paired_by_seed(a: dict[int, list[int]], b: dict[int, list[int]]) -> "stats.
     return stats.compare(x_a, x_b, ">", paired=True)
 
 
+def _signed(e: "stats.Estimate") -> str:
+    """A difference and its interval, signed: "+3.0 [-3.0, +9.0]"."""
+    return f"{e.mean:+.1f} [{e.low:+.1f}, {e.high:+.1f}]"
+
+
 def _judged(d: "stats.Comparison", a: str, b: str, episodes: str) -> str:
     """The verdict of "a > b" with the difference, its interval and what it rests on."""
-    return (f"**{d.verdict}** ({a} - {b} = {d.difference.mean:+.1f} points, 95% interval [{d.difference.low:+.1f}, "
-            f"{d.difference.high:+.1f}]; {d.seeds} seed(s) x {d.episodes} {episodes}, paired)")  # fmt: skip
+    mean, interval = _signed(d.difference).split(" ", 1)
+    return (f"**{d.verdict}** ({a} - {b} = {mean} points, 95% interval {interval}; {d.seeds} seed(s) x "
+            f"{d.episodes} {episodes}, paired)")  # fmt: skip
 
 
 def _misses(counts: dict[str, int]) -> str:
@@ -413,7 +418,7 @@ def execution_table(data: dict) -> list[str]:
             versus = "-"
             if setting != reference:
                 d = _paired_by_seed(successes(group, setting), successes(group, reference))
-                versus = f"{d.difference.mean:+.1f} [{d.difference.low:+.1f}, {d.difference.high:+.1f}] {d.verdict}"
+                versus = f"{_signed(d.difference)} {d.verdict}"
             per_seed = " / ".join(f"{100 * np.mean(r['success']):.0f}" for r in results)
             minutes = np.mean([r["eval_s"] for r in results]) / 60
             out.append(f"| {recipe} | {setting} (`{' '.join(data['settings'][setting]) or 'as trained'}`) | "
