@@ -52,7 +52,11 @@ class Profile:
     ``curve_steps`` lists the policy-step budgets of a learning curve: one run of ``policy_steps`` (the
     largest) saves a checkpoint at each, and :meth:`Grid.run_curve` evaluates each on ``validation_episodes``
     episodes per task. ``heldout_videos`` action-free videos per task,
-    recorded with another seed, measure every trajectory model's track error (:meth:`Grid.track_error`)."""
+    recorded with another seed, measure every trajectory model's track error (:meth:`Grid.track_error`).
+    ``track_arm`` names a change to stage 1's training (in ``track_flags`` or ``tracker``): its trajectory
+    models sit beside the unchanged ones of the same ``stage1_from``, as ``<preset>_<track_arm>``. ``tracker``
+    labels the action-free videos: ``lk`` (works on real video) or ``sim`` (the simulator's exact tracks, the
+    upper-bound reference); labels of another tracker than ``lk`` sit in their own folder."""
 
     name: str
     n_demos: int
@@ -74,6 +78,13 @@ class Profile:
     curve_steps: tuple[int, ...] = ()
     stage1_from: str | None = None  # a profile whose datasets and trajectory models this one reuses
     heldout_videos: int = 5
+    track_arm: str = ""
+    tracker: str = "lk"
+
+    def __post_init__(self):
+        if self.stage1_from and self.tracker != "lk" and not self.track_arm:
+            raise ValueError(f"profile {self.name!r} labels with tracker {self.tracker!r} and shares the trajectory "
+                             f"models of {self.stage1_from!r}: give it a track_arm so its models sit apart")
 
     @property
     def stage1_name(self) -> str:
@@ -146,6 +157,13 @@ PROFILES = {
     # ACT's action chunking with temporal ensembling (10-step chunks, a prediction every step).
     "cpu_curves_chunks": replace(CURVES, name="cpu_curves_chunks", policy_flags=(
         *CURVES.policy_flags, *_flags("", chunk_size=10, n_action_steps=1, temporal_ensemble_coeff=0.01))),
+    # Stage-1 arms, judged by held-out track error (``--track_models_only``), each one change to cpu_paired's stage 1:
+    # a 10x learning rate with a 10% warm-up, decayed over the run (ATM's 1e-4 is tuned for ~100 epochs; the 400
+    # steps are half an epoch).
+    "cpu_track_lr1e3": replace(CPU, name="cpu_track_lr1e3", stage1_from="cpu_paired", track_arm="lr1e3", track_flags=(
+        *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=40, scheduler_decay_steps=400))),
+    # the simulator's exact tracks instead of LK's: how much of stage 1's error the labels cause
+    "cpu_track_sim": replace(CPU, name="cpu_track_sim", stage1_from="cpu_paired", track_arm="sim", tracker="sim"),
     "paper": Profile(
         name="paper", n_demos=10, n_videos=50, image_size=128, episode_length=500, eval_episodes=20,
         eval_batch_size=EVAL_BATCH_SIZE,
@@ -231,7 +249,6 @@ class Grid:
 
     work: Path
     cells: Path
-    tracker: str = "lk"
     log: Callable[[str], None] = field(default=print)
     threads: int | None = None  # torch threads of each CLI run (OMP_NUM_THREADS); None: PyTorch's default
 
@@ -333,6 +350,34 @@ class Grid:
         track_dir, seconds = self.train_track_model(suite, profile, preset, videos)
         return track_dir, seconds, final_routing(self.track_model_dir(suite, profile, preset) / "telemetry.jsonl")
 
+    def run_track_model(self, suite_name: str, profile: Profile, variant_name: str) -> dict:
+        """Stage 1 alone: the variant's trajectory model, trained or reused, and its held-out track error; one
+        JSON per model under ``<cells>/track_models`` (the report's stage-1 table), written once."""
+        suite, preset = _suites()[suite_name], VARIANTS[variant_name].track_preset
+        if preset is None:
+            raise ValueError(f"variant {variant_name!r} has no trajectory model")
+        model_dir = self.track_model_dir(suite, profile, preset)
+        path = self.cells / "track_models" / f"{suite.name}__{profile.stage1_name}__{model_dir.name}.json"
+        if path.is_file():
+            return json.loads(path.read_text())
+        track_dir, seconds, routing = self.track_model(suite_name, profile, variant_name)
+        source = PROFILES.get(profile.stage1_name, profile)
+        changes = [flag.removeprefix("--policy.") for flag in profile.track_flags if flag not in source.track_flags]
+        if profile.tracker != source.tracker:
+            changes.append(f"labels {source.tracker} -> {profile.tracker}")
+        if profile.track_steps != source.track_steps:
+            changes.append(f"track steps {source.track_steps} -> {profile.track_steps}")
+        record = {
+            "suite": suite.name, "stage1": profile.stage1_name, "profile": profile.name, "preset": preset,
+            "track_arm": profile.track_arm, "tracker": profile.tracker, "track_steps": profile.track_steps,
+            "changes": changes,
+            "train_minutes": seconds / 60, "track_error": self.track_error(suite, profile, preset, track_dir),
+            "routing": routing, "machine": machine(), "command": " ".join(sys.argv),
+        }  # fmt: skip
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(record, indent=2) + "\n")
+        return record
+
     def datasets(self, suite: Suite, profile: Profile) -> tuple[Path, Path]:
         """Demos and track-labelled videos of the suite's tasks at this profile; recorded once."""
         from lerobot_mate.tracks import annotate_dataset
@@ -340,14 +385,17 @@ class Grid:
 
         root = self.work / f"{suite.name}_{profile.stage1_name}" / "data"
         name, tasks = suite.name, profile.tasks_of(suite)
-        demos, videos, labelled = root / f"{name}_demos", root / f"{name}_videos", root / f"{name}_videos_tracks"
+        demos, videos = root / f"{name}_demos", root / f"{name}_videos"
+        labels = "tracks" if profile.tracker == "lk" else f"tracks_{profile.tracker}"  # LK's folder kept its old name
+        labelled = root / f"{name}_videos_{labels}"
         with _exclusive(root):
             if not (demos / "meta" / "info.json").is_file() or not (videos / "meta" / "info.json").is_file():
                 self.log(f"[grid] recording {suite.name} ({len(tasks)} tasks) into {root}")
                 suite.record(root, name, tasks, profile)
             if not (labelled / "meta" / "info.json").is_file():
-                self.log(f"[grid] labelling tracks ({self.tracker}) into {labelled}")
-                annotate_dataset(f"local/{name}_videos", videos, labelled, config=TrackLabelConfig(backend=self.tracker))
+                self.log(f"[grid] labelling tracks ({profile.tracker}) into {labelled}")
+                annotate_dataset(f"local/{name}_videos", videos, labelled,
+                                 config=TrackLabelConfig(backend=profile.tracker))  # fmt: skip
         return demos, labelled
 
     def heldout_videos(self, suite: Suite, profile: Profile) -> Path:
@@ -374,7 +422,8 @@ class Grid:
         return cell_summary(out)
 
     def track_model_dir(self, suite: Suite, profile: Profile, preset: str) -> Path:
-        return self.work / f"{suite.name}_{profile.stage1_name}" / "track_models" / preset
+        name = f"{preset}_{profile.track_arm}" if profile.track_arm else preset
+        return self.work / f"{suite.name}_{profile.stage1_name}" / "track_models" / name
 
     def train_track_model(self, suite: Suite, profile: Profile, preset: str, videos: Path) -> tuple[Path, float]:
         out = self.track_model_dir(suite, profile, preset)

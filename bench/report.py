@@ -17,7 +17,7 @@ import numpy as np
 from bench import stats
 from bench.curves import curves, study_rows
 from bench.moe_cost import cost_table
-from bench.track_error import track_error_table
+from bench.track_error import paired_difference, track_error_table
 
 # The paper's averages over the four LIBERO suites (10 demos per task), for comparison only:
 # a different benchmark (LIBERO, 128 px, 20 rollouts per task) and a far larger compute budget.
@@ -208,6 +208,57 @@ def _curves(points: list[dict]) -> list[str]:
             out.append(f"| {variant}, {seed} | " + " | ".join(row) + " |")
         out.append("")
     return out
+
+
+def load_track_models(cells_dir: str | Path) -> list[dict]:
+    """The stage-1 records of :meth:`bench.grid.Grid.run_track_model` (``<cells>/track_models/*.json``)."""
+    return [json.loads(p.read_text()) for p in sorted((Path(cells_dir) / "track_models").glob("*.json"))]
+
+
+def _stage1(models: list[dict]) -> list[str]:
+    """Held-out track error of every trajectory model trained alone: presets and stage-1 arms side by side."""
+    out = []
+    for suite, stage1 in sorted({(m["suite"], m["stage1"]) for m in models}):
+        chosen = sorted((m for m in models if (m["suite"], m["stage1"]) == (suite, stage1)),
+                        key=lambda m: (m["preset"], m["track_steps"], m["track_arm"]))  # fmt: skip
+        cameras = sorted({c for m in chosen for c, row in m["track_error"].items() if isinstance(row, dict)} - {"all"})
+        columns = [*cameras, "all"]
+        out += [f"## {suite}: trajectory models trained alone (stage 1 of `{stage1}`, held-out videos)", "",
+                "Track prediction error in pixels on the held-out action-free videos (`scripts/eval_track_model.py`: "
+                "truly visible steps 1..T-1 of windows queried with the simulator's ground-truth points), one training "
+                "seed each; zero motion leaves every point at its query, so a model above it has not learned motion. "
+                "Arms change one thing in the stage-1 training of "
+                f"`{stage1}` (`python scripts/benchmark_fewdemo.py --track_models_only --profile <arm>`) and are "
+                "compared with the same preset unchanged, each preset with the dense baseline: the difference of "
+                "mean pixel error per held-out video (same windows and query points), 95% bootstrap interval over "
+                "the videos; lower is better.", "",
+                "| preset | change | steps | train min | " + " | ".join(f"{c}: median / p90" for c in columns)
+                + " | zero motion (all): median / p90 | mean px - reference [95% interval] |",
+                "|---|---|---|---|" + "---|" * (len(columns) + 2)]  # fmt: skip
+        unchanged = {m["preset"]: m for m in chosen if not m["track_arm"]}
+        for m in chosen:
+            error = m["track_error"]
+            values = [f"{error[c]['median_px']:.2f} / {error[c]['p90_px']:.2f}" if c in error else "" for c in columns]
+            change = ", ".join(f"`{c}`" for c in m["changes"]) or "none"
+            reference = unchanged.get(m["preset"] if m["track_arm"] else "baseline")
+            out.append(f"| {m['preset']} | {change} | {m['track_steps']} | {m['train_minutes']:.0f} | "
+                       + " | ".join(values) + f" | {error['all']['zero_motion_median_px']:.2f} / "
+                       f"{error['all']['zero_motion_p90_px']:.2f} | {_against(m, reference)} |")  # fmt: skip
+        out.append("")
+    return out
+
+
+def _against(model: dict, reference: dict | None) -> str:
+    """The model's mean pixel error minus its reference's, paired over the held-out videos, and its verdict."""
+    if reference is None or reference is model:
+        return "reference" if reference is model else ""
+    a, b = (m["track_error"]["all"].get("per_episode_mean_px") for m in (model, reference))
+    if not a or not b:
+        return ""
+    d, low, high, videos = paired_difference(a, b)
+    verdict = "lower" if high < 0 else "higher" if low > 0 else "not resolved"
+    name = reference["preset"] + (f" `{reference['track_arm']}`" if reference["track_arm"] else "")
+    return f"{d:+.2f} [{low:+.2f}, {high:+.2f}] vs {name} ({videos} videos): {verdict}"
 
 
 def _arm_change(arm: str, reference: str) -> str:
@@ -434,10 +485,12 @@ def execution_table(data: dict) -> list[str]:
 
 
 def render_report(cells: list[dict], figures_dir: Path | None = None, expert: dict | None = None,
-                  curve_points: list[dict] | None = None, pingpong: dict | None = None) -> str:  # fmt: skip
+                  curve_points: list[dict] | None = None, pingpong: dict | None = None,
+                  track_models: list[dict] | None = None) -> str:  # fmt: skip
     """RESULTS.md from the cells; ``expert``: the row of ``scripts/eval_mw_expert.py``; ``curve_points``:
-    :func:`load_curve_points`; ``pingpong``: ``{"runs": ..., "probe": ..., "expert": ...}`` for
-    :func:`pingpong_section`, and ``"execution"``: ``{purpose: data}`` for :func:`execution_table`."""
+    :func:`load_curve_points`; ``track_models``: :func:`load_track_models`; ``pingpong``: ``{"runs": ...,
+    "probe": ..., "expert": ...}`` for :func:`pingpong_section`, and ``"execution"``: ``{purpose: data}`` for
+    :func:`execution_table`."""
     out = ["# Few-demo benchmark results", "",
            "Success rates in % from `scripts/benchmark_fewdemo.py`: the mean over training seeds and, in brackets, its "
            "95% interval from a hierarchical bootstrap (resample the training seeds, then the episodes within each "
@@ -450,7 +503,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
         table_tennis += [*EXECUTION_SECTIONS[purpose], "", *execution_table(data), ""]
     if not cells:
         return "\n".join([*out, "No finished cells yet.", "", *_curves(curve_points or []), *_study(curve_points or []),
-                          *table_tennis])
+                          *_stage1(track_models or []), *table_tennis])
     for suite, profile, label in sorted({(c["suite"], c["profile"]["name"], protocol(c)) for c in cells}):
         chosen = [c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile and protocol(c) == label]
         example = chosen[0]
@@ -490,6 +543,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
     out += _budgets(cells)
     out += _curves(curve_points or [])
     out += _study(curve_points or [])
+    out += _stage1(track_models or [])
     out += table_tennis
     if expert is not None:
         seeds = expert["eval_seeds"]
@@ -506,9 +560,17 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
     out += _power(cells)
     if figures_dir is not None:
         present = {name: caption for name, caption in FIGURES.items() if (figures_dir / name).is_file()}
+        rendered = figures_dir / "tracks_render.json"  # benchmarks/make_figures.sh: which policy, seed and outcome
+        episodes = json.loads(rendered.read_text()) if rendered.is_file() else {}
         for gif in sorted(figures_dir.glob("tracks_*.gif")):  # scripts/render_policy_tracks.py
             present[gif.name] = (f"A `mate` policy's rollout ({gif.stem.removeprefix('tracks_')}) with the tracks "
                                  "its trajectory model predicts at each step drawn over the frame.")  # fmt: skip
+            task = gif.stem.removeprefix("tracks_").rsplit("_", 1)[0]
+            if (episode := episodes.get(f"{task}_episode0")) and "policy" in episode:
+                steps = episode["steps"]
+                outcome = f"success in {steps} steps" if episode["success"] else f"failure ({steps} steps)"
+                policy = episode["policy"][episode["policy"].find("outputs/"):]
+                present[gif.name] += f" Policy `{policy}`, env seed {episode['seed']}: {outcome}."
         if present:
             out += ["## Figures", ""]
             for name, caption in present.items():

@@ -9,9 +9,12 @@ trained trajectory model and keeps :func:`cell_summary` of its JSON in every cel
 import json
 from pathlib import Path
 
+import numpy as np
+
 HELDOUT_RECORD_SEED = 1
 TRACK_ERROR_FILE = "track_error.json"  # in the trajectory model's folder, with track_error.png beside it
-SUMMARY_KEYS = ("median_px", "p90_px", "mean_px", "zero_motion_median_px", "zero_motion_p90_px", "n_errors")
+SUMMARY_KEYS = ("median_px", "p90_px", "mean_px", "zero_motion_median_px", "zero_motion_p90_px", "n_errors",
+                "per_episode_mean_px")
 
 
 def cell_summary(path: Path) -> dict:
@@ -20,7 +23,7 @@ def cell_summary(path: Path) -> dict:
     results = json.loads(Path(path).read_text())
     return {
         "dataset_root": results["dataset_root"], "file": str(path),
-        **{camera: {key: row[key] for key in SUMMARY_KEYS} for camera, row in results["accuracy"].items()},
+        **{camera: {key: row[key] for key in SUMMARY_KEYS if key in row} for camera, row in results["accuracy"].items()},
     }  # fmt: skip
 
 
@@ -47,3 +50,16 @@ def track_error_table(cells: list[dict], rows: tuple[str, ...]) -> list[str]:
         lines.append(f"| {preset} | " + " | ".join(values) + f" | {every['zero_motion_median_px']:.2f} / "
                      f"{every['zero_motion_p90_px']:.2f} | {every['n_errors']} |")  # fmt: skip
     return lines
+
+
+def paired_difference(a: dict, b: dict, replicates: int = 10_000) -> tuple[float, float, float, int]:
+    """Mean pixel error of model a minus model b over the held-out videos both were scored on (the same
+    windows and query points), with a 95% bootstrap interval over the videos: ``(difference, low, high,
+    videos)``. ``a`` and ``b`` are ``per_episode_mean_px`` maps (video index -> mean error)."""
+    videos = sorted(set(a) & set(b), key=int)
+    if not videos:
+        raise ValueError("the two trajectory models share no scored held-out video")
+    d = np.array([a[v] - b[v] for v in videos])
+    draws = np.random.default_rng(0).integers(len(d), size=(replicates, len(d)))
+    low, high = np.percentile(d[draws].mean(axis=1), [2.5, 97.5])
+    return float(d.mean()), float(low), float(high), len(d)

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
-from bench.grid import PROFILES, VARIANTS, Grid, _suites  # noqa: E402
+from bench.grid import PROFILES, VARIANTS, Grid  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -29,7 +29,6 @@ def main() -> None:
     parser.add_argument("--suite", nargs="+", default=["metaworld"])
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["bc", "baseline", "switch", "mate"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--tracker", default="lk", help="track-label backend for the action-free videos (lk or sim)")
     parser.add_argument("--work", type=Path, default=REPO / "outputs" / "benchmark", help="data and training runs")
     parser.add_argument("--cells", type=Path, default=REPO / "benchmarks" / "cells", help="one JSON per finished cell")
     parser.add_argument("--threads", type=int, default=None,
@@ -39,19 +38,19 @@ def main() -> None:
                         help="learning curves (a profile with curve_steps) instead of cells")
     parser.add_argument("--track_models_only", action="store_true",
                         help="train only the variants' trajectory models (their telemetry feeds the routing plots) "
-                             "and measure each one's track error on the held-out videos")
+                             "and measure each one's track error on the held-out videos (one JSON per model under "
+                             "<cells>/track_models; profiles cpu_track_* are stage-1 arms)")
     args = parser.parse_args()  # fmt: skip
-    grid = Grid(work=args.work, cells=args.cells, tracker=args.tracker, threads=args.threads)
+    grid = Grid(work=args.work, cells=args.cells, threads=args.threads)
     if args.track_models_only:
         for suite in args.suite:
             for variant in args.variants:
-                profile, preset = PROFILES[args.profile], VARIANTS[variant].track_preset
-                track_dir, _, _ = grid.track_model(suite, profile, variant)
-                if track_dir is None:
+                if VARIANTS[variant].track_preset is None:
                     parser.error(f"variant {variant!r} has no trajectory model")
-                error = grid.track_error(_suites()[suite], profile, preset, track_dir)["all"]
-                print(f"[grid] {suite} {variant}: trajectory model {track_dir}, held-out track error median "
-                      f"{error['median_px']:.2f} px, p90 {error['p90_px']:.2f} px")
+                record = grid.run_track_model(suite, PROFILES[args.profile], variant)
+                error = record["track_error"]["all"]
+                print(f"[grid] {suite} {variant}: trajectory model {record['track_error']['file']}, held-out track "
+                      f"error median {error['median_px']:.2f} px, p90 {error['p90_px']:.2f} px")
         return
     # Seed-major order: every variant gets its first seed before any gets a third.
     for seed in args.seeds:

@@ -81,7 +81,9 @@ def main(cfg: RenderTracksConfig) -> None:
                         save_animation(out / f"{name}.mp4", drawn, cfg.fps)
                         if cfg.gif:
                             save_animation(out / f"{name}.gif", drawn, cfg.fps)
-                    summary[f"{task}_episode{episode}"] = {"success": success, "steps": steps}
+                    summary[f"{task}_episode{episode}"] = {"success": success, "steps": steps,
+                                                           "seed": cfg.seed + episode,
+                                                           "policy": str(cfg.policy.pretrained_path)}  # fmt: skip
                     print(f"{task} episode {episode}: {'success' if success else 'failure'} in {steps} steps")
     finally:
         close_envs(envs)

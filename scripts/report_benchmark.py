@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 
-from bench.report import EXECUTION_SECTIONS, load_cells, load_curve_points, render_report  # noqa: E402
+from bench.report import EXECUTION_SECTIONS, load_cells, load_curve_points, load_track_models, render_report  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -34,7 +34,8 @@ def main() -> None:
     pingpong["execution"] = {purpose: json.loads(path.read_text()) for purpose in EXECUTION_SECTIONS
                              if (path := benchmarks / f"pingpong_execution_{purpose}.json").is_file()}  # fmt: skip
     report = render_report(load_cells(args.cells), figures_dir=args.out.parent, expert=expert,
-                           curve_points=load_curve_points(args.cells), pingpong=pingpong)
+                           curve_points=load_curve_points(args.cells), pingpong=pingpong,
+                           track_models=load_track_models(args.cells))
     args.out.write_text(report)
     print(args.out)
 

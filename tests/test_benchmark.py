@@ -15,7 +15,7 @@ import torch
 from test_mate_track import tiny_config
 
 from bench.grid import EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, Grid, Suite, _suites
-from bench.report import load_cells, render_report
+from bench.report import load_cells, load_track_models, render_report
 from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
@@ -63,6 +63,22 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     point_file = grid.curve_point_path("metaworld", "toy_curve", "bc", 0, 2)
     stamp = point_file.stat().st_mtime_ns
     assert grid.run_curve("metaworld", curve, "bc", seed=0) == points and point_file.stat().st_mtime_ns == stamp
+
+    # a stage-1 arm (simulator labels, another learning rate): its trajectory model trained beside the preset's
+    # on labels of its own, judged in the report's stage-1 table
+    toy = PROFILES["toy"]
+    arm = replace(toy, name="toy_sim", stage1_from="toy", track_arm="sim", tracker="sim",
+                  track_flags=(*toy.track_flags, "--policy.optimizer_lr=0.001"))  # fmt: skip
+    record = grid.run_track_model("metaworld", arm, "mate")
+    assert record["changes"] == ["optimizer_lr=0.001", "labels lk -> sim"] and record["train_minutes"] > 0
+    assert Path(record["track_error"]["file"]).parent.name == "mate_sim" and record["track_error"]["all"]["n_errors"]
+    assert (tmp_path / "work" / "metaworld_toy" / "data" / "metaworld_videos_tracks_sim" / "meta" / "info.json").is_file()
+    assert grid.run_track_model("metaworld", arm, "mate") == record  # written once
+    report = render_report([], track_models=load_track_models(tmp_path / "cells"))
+    assert "trajectory models trained alone (stage 1 of `toy`" in report
+    assert "| mate | `optimizer_lr=0.001`, `labels lk -> sim` | 2 |" in report
+    with pytest.raises(ValueError, match="track_arm"):  # sim-labelled models must not overwrite the LK ones
+        replace(arm, track_arm="")
 
     # the cell's policy, rolled out with its predicted tracks drawn: one video per camera and episode
     policy = tmp_path / "work" / "metaworld_toy" / "cells" / "mate_seed0" / "train" / "checkpoints" / "last"
@@ -147,6 +163,29 @@ def test_report_compares_budgets_over_the_seeds_run_at_each():
     assert "| variant | `cpu` (400 policy steps) | `cpu_long` (1600 policy steps) | seeds |" in report
     assert "| bc | 20.0 | 30.0 | 0 |" in report  # seed 1 ran at one budget only
     assert "| mate | 10.0 |" not in report.split("each training budget")[1]
+
+
+def track_model_record(preset: str, arm: str, per_video: list[float], changes: tuple[str, ...] = ()) -> dict:
+    """A stage-1 record of Grid.run_track_model with the fields the report reads (held-out error over all cameras)."""
+    error = {"median_px": 1.0, "p90_px": 2.0, "mean_px": float(np.mean(per_video)), "zero_motion_median_px": 0.5,
+             "zero_motion_p90_px": 3.0, "n_errors": 10, "per_episode_mean_px": dict(enumerate(per_video))}  # fmt: skip
+    return {"suite": "metaworld", "stage1": "cpu_paired", "preset": preset, "track_arm": arm, "track_steps": 400,
+            "changes": list(changes), "train_minutes": 9.0,
+            "track_error": {"all": error, "dataset_root": "heldout", "file": "track_error.json"}}  # fmt: skip
+
+
+def test_stage1_table_pairs_each_model_with_its_reference_over_the_held_out_videos():
+    baseline = track_model_record("baseline", "", [2.0, 3.0, 4.0, 5.0])
+    faster = track_model_record("baseline", "lr1e3", [1.0, 2.0, 3.0, 4.0], ("optimizer_lr=0.001",))  # 1 px better each
+    mate = track_model_record("mate", "", [2.5, 2.0, 4.5, 5.0])  # +0.5, -1, +0.5, 0: no consistent sign
+    report = render_report([], track_models=[mate, faster, baseline])
+
+    def row(prefix: str) -> str:
+        return next(line for line in report.splitlines() if line.startswith(prefix))
+
+    assert row("| baseline | none | 400 | 9 |").endswith("| reference |")
+    assert "| -1.00 [-1.00, -1.00] vs baseline (4 videos): lower |" in row("| baseline | `optimizer_lr=0.001` |")
+    assert row("| mate | none |").endswith("vs baseline (4 videos): not resolved |")
 
 
 def test_report_without_cells_says_so():

@@ -40,7 +40,7 @@ def test_window_errors_score_visible_steps_inside_the_episode_in_pixels():
 
     tally = TrackErrorTally()
     tally.add(steps, error, np.zeros_like(error), truth_visible)
-    tally.add(np.array([1]), np.array([[1.0, 2.0]]), np.array([[1.0, 1.0]]), np.array([[True, True]]))
+    tally.add(np.array([1]), np.array([[1.0, 2.0]]), np.array([[1.0, 1.0]]), np.array([[True, True]]), episode=1)
     summary = tally.summary()
     # errors 5, 5, 5, 5 (point 2 at step 3 only), 1, 2 -> median 5, mean 23 / 6; zero motion 0, 0, 0, 0, 1, 1;
     # step 1 holds 5, 1, 2
@@ -48,6 +48,7 @@ def test_window_errors_score_visible_steps_inside_the_episode_in_pixels():
     assert summary["median_px"] == pytest.approx(5.0) and summary["mean_px"] == pytest.approx(23 / 6)
     assert summary["p90_px"] == pytest.approx(5.0) and summary["zero_motion_mean_px"] == pytest.approx(1 / 3)
     assert summary["per_step_median_px"] == {1: pytest.approx(2.0), 2: pytest.approx(5.0), 3: pytest.approx(5.0)}
+    assert summary["per_episode_mean_px"] == {0: pytest.approx(5.0), 1: pytest.approx(1.5)}  # per video, paired unit
 
 
 def test_query_windows_pick_points_visible_at_the_start():

@@ -188,10 +188,14 @@ class TrackErrorTally:
     zero_motion: list[np.ndarray] = field(default_factory=list)
     per_step: dict[int, list[np.ndarray]] = field(default_factory=dict)
     n_windows: int = 0
+    episodes: list[int] = field(default_factory=list)  # the video of each window
 
-    def add(self, steps: np.ndarray, error: np.ndarray, zero_motion: np.ndarray, visible: np.ndarray) -> None:
-        """One window: steps (S,), errors (S, C) of the model and of zero motion, truly visible (S, C)."""
+    def add(self, steps: np.ndarray, error: np.ndarray, zero_motion: np.ndarray, visible: np.ndarray,
+            episode: int = 0) -> None:  # fmt: skip
+        """One window of video ``episode``: steps (S,), errors (S, C) of the model and of zero motion, truly
+        visible (S, C)."""
         self.n_windows += 1
+        self.episodes.append(episode)
         self.errors.append(error[visible])
         self.zero_motion.append(zero_motion[visible])
         for row, step in enumerate(steps):
@@ -205,11 +209,22 @@ class TrackErrorTally:
             for step, errors in tally.per_step.items():
                 total.per_step.setdefault(step, []).extend(errors)
             total.n_windows += tally.n_windows
+            total.episodes += tally.episodes
         return total
+
+    def per_episode_mean(self) -> dict[int, float]:
+        """Mean pixel error over each video's scored point-steps: the unit two models are compared on
+        (the same windows and query points of the same held-out video)."""
+        grouped: dict[int, list[np.ndarray]] = {}
+        for episode, errors in zip(self.episodes, self.errors, strict=True):
+            grouped.setdefault(episode, []).append(errors)
+        means = {episode: float(np.concatenate(parts).mean()) for episode, parts in sorted(grouped.items())}
+        return {episode: mean for episode, mean in means.items() if np.isfinite(mean)}
 
     def summary(self) -> dict:
         """``median_px``/``p90_px``/``mean_px``, ``zero_motion_*`` the same for zero motion, ``per_step_median_px``
-        (steps ahead -> median; step 0, the query, is not scored), ``n_errors`` and ``n_windows``."""
+        (steps ahead -> median; step 0, the query, is not scored), ``per_episode_mean_px`` (video index -> mean),
+        ``n_errors`` and ``n_windows``."""
         return {
             "n_windows": self.n_windows,
             "n_errors": int(sum(map(len, self.errors))),
@@ -217,6 +232,7 @@ class TrackErrorTally:
             **_percentiles(self.zero_motion, "zero_motion_"),
             "per_step_median_px": {step: _percentiles(self.per_step[step], "")["median_px"]
                                    for step in sorted(self.per_step)},  # fmt: skip
+            "per_episode_mean_px": self.per_episode_mean(),
         }
 
 
@@ -268,7 +284,7 @@ def evaluate_track_model(
                     continue
                 stay = np.broadcast_to(xy[start, ids], tracks.shape)
                 _, zero_motion, _ = window_errors(stay, xy, visible, start, ids, frames.shape[1:3])
-                tally.add(steps, error, zero_motion, truth_visible)
+                tally.add(steps, error, zero_motion, truth_visible, episode=episode_index)
     results = {}
     for video_key, tally in tallies.items():
         results[camera_name(video_key)] = {"image_size": image_sizes.get(video_key), **tally.summary()}
