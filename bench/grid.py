@@ -162,6 +162,11 @@ PROFILES = {
     # steps are half an epoch).
     "cpu_track_lr1e3": replace(CPU, name="cpu_track_lr1e3", stage1_from="cpu_paired", track_arm="lr1e3", track_flags=(
         *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=40, scheduler_decay_steps=400))),
+    # the same learning rate for 4x the steps (1.6 epochs of the videos): does more training get below zero motion?
+    "cpu_track_lr1e3_steps1600": replace(
+        CPU, name="cpu_track_lr1e3_steps1600", stage1_from="cpu_paired", track_arm="lr1e3_steps1600", track_steps=1600,
+        track_flags=(*CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=160,
+                                                scheduler_decay_steps=1600))),
     # the simulator's exact tracks instead of LK's: how much of stage 1's error the labels cause
     "cpu_track_sim": replace(CPU, name="cpu_track_sim", stage1_from="cpu_paired", track_arm="sim", tracker="sim"),
     "paper": Profile(

@@ -233,17 +233,20 @@ def _stage1(models: list[dict]) -> list[str]:
                 "mean pixel error per held-out video (same windows and query points), 95% bootstrap interval over "
                 "the videos; lower is better.", "",
                 "| preset | change | steps | train min | " + " | ".join(f"{c}: median / p90" for c in columns)
-                + " | zero motion (all): median / p90 | mean px - reference [95% interval] |",
-                "|---|---|---|---|" + "---|" * (len(columns) + 2)]  # fmt: skip
+                + " | zero motion (all): median / p90 | all: mean (zero motion) | mean px - reference [95% interval] |",
+                "|---|---|---|---|" + "---|" * (len(columns) + 3)]  # fmt: skip
         unchanged = {m["preset"]: m for m in chosen if not m["track_arm"]}
         for m in chosen:
             error = m["track_error"]
             values = [f"{error[c]['median_px']:.2f} / {error[c]['p90_px']:.2f}" if c in error else "" for c in columns]
             change = ", ".join(f"`{c}`" for c in m["changes"]) or "none"
             reference = unchanged.get(m["preset"] if m["track_arm"] else "baseline")
+            every = error["all"]
+            zero_mean = f"{every['zero_motion_mean_px']:.2f}" if "zero_motion_mean_px" in every else "-"
             out.append(f"| {m['preset']} | {change} | {m['track_steps']} | {m['train_minutes']:.0f} | "
-                       + " | ".join(values) + f" | {error['all']['zero_motion_median_px']:.2f} / "
-                       f"{error['all']['zero_motion_p90_px']:.2f} | {_against(m, reference)} |")  # fmt: skip
+                       + " | ".join(values) + f" | {every['zero_motion_median_px']:.2f} / "
+                       f"{every['zero_motion_p90_px']:.2f} | {every['mean_px']:.2f} ({zero_mean}) | "
+                       f"{_against(m, reference)} |")  # fmt: skip
         out.append("")
     return out
 

@@ -13,8 +13,8 @@ import numpy as np
 
 HELDOUT_RECORD_SEED = 1
 TRACK_ERROR_FILE = "track_error.json"  # in the trajectory model's folder, with track_error.png beside it
-SUMMARY_KEYS = ("median_px", "p90_px", "mean_px", "zero_motion_median_px", "zero_motion_p90_px", "n_errors",
-                "per_episode_mean_px")
+SUMMARY_KEYS = ("median_px", "p90_px", "mean_px", "zero_motion_median_px", "zero_motion_p90_px",
+                "zero_motion_mean_px", "n_errors", "per_episode_mean_px")
 
 
 def cell_summary(path: Path) -> dict:

@@ -16,16 +16,8 @@ $py scripts/plot_routing.py --run "Cosine (no T/N)=$mw/track_models/cosine_moe_n
 # which experts the image / language / track-query sub-tokens of MATE's trajectory model go to
 $py scripts/plot_expert_assignment.py $mw/track_models/mate/train/checkpoints/last/pretrained_model \
     --dataset.root $mw/data/metaworld_videos_tracks --frames 64 --out benchmarks/expert_assignment.png
-# MATE's rollouts with the predicted tracks drawn: one validation episode per task, corner camera kept as GIF
-# (MATE_POLICY: another checkpoint than the grid's seed-0 cell)
-policy=${MATE_POLICY:-$mw/cells/mate_seed0/train/checkpoints/last/pretrained_model}
-for task in button-press-v3 door-open-v3 drawer-open-v3 push-v3 pick-place-v3; do
-    $py scripts/render_policy_tracks.py --policy.path="$policy" --env.type=mwsuite --env.task=$task \
-        --env.image_size=64 --env.episode_length=150 --eval.n_episodes=1 --eval.batch_size=1 --seed=5000 --scale=3 \
-        --fps=15 --gif=true --output_dir=outputs/benchmark/tracks_video
-    cp outputs/benchmark/tracks_video/${task}_episode0_corner.gif benchmarks/tracks_${task}_corner.gif
-done
-cp outputs/benchmark/tracks_video/render_tracks.json benchmarks/tracks_render.json
+# MATE's rollouts with the predicted tracks drawn, one per task
+benchmarks/render_track_videos.sh $mw/cells/mate_seed0/train/checkpoints/last/pretrained_model
 # validation success against stage-2 CPU-minutes (benchmark_fewdemo.py --curves)
 $py scripts/plot_learning_curves.py --cells benchmarks/cells --out benchmarks/learning_curves.png
 $py scripts/report_benchmark.py
