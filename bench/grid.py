@@ -43,8 +43,7 @@ EVAL_BATCH_SIZE = 10  # episodes per vector env in the cpu profiles (speed: benc
 @dataclass(frozen=True)
 class Profile:
     """Sizes of one benchmark scale: ``toy`` (tests), ``demo`` (``make demo``), ``cpu_paired`` (the CPU
-    benchmark: 50 paired evaluation episodes per task), ``cpu_paired_long`` (4x the policy steps),
-    ``cpu_curves`` (learning curves on the validation seeds), ``paper`` (ATM's sizes and protocol: 20
+    benchmark: 50 paired evaluation episodes per task), ``cpu_curves`` (learning curves on the validation seeds), ``paper`` (ATM's sizes and protocol: 20
     episodes per task). Timings of each: ``benchmarks/MEASUREMENTS.md``.
 
     ``eval_batch_size`` episodes run side by side in one vector env (LeRobot's batched evaluation), each env
@@ -56,7 +55,9 @@ class Profile:
     ``track_arm`` names a change to stage 1's training (in ``track_flags`` or ``tracker``): its trajectory
     models sit beside the unchanged ones of the same ``stage1_from``, as ``<preset>_<track_arm>``. ``tracker``
     labels the action-free videos: ``lk`` (works on real video) or ``sim`` (the simulator's exact tracks, the
-    upper-bound reference); labels of another tracker than ``lk`` sit in their own folder."""
+    upper-bound reference); labels of another tracker than ``lk`` sit in their own folder. ``policies_from``
+    names a profile with the same training settings whose stage-2 runs this one evaluates instead of training
+    its own (``cpu_paired`` evaluates the final checkpoints of the ``cpu_curves`` runs)."""
 
     name: str
     n_demos: int
@@ -80,6 +81,7 @@ class Profile:
     heldout_videos: int = 5
     track_arm: str = ""
     tracker: str = "lk"
+    policies_from: str | None = None
 
     def __post_init__(self):
         if self.stage1_from and self.tracker != "lk" and not self.track_arm:
@@ -96,19 +98,27 @@ class Profile:
         return self.tasks.get(suite.name, suite.tasks)
 
 
+# What a stage-2 run depends on: profiles equal in these train the same policies
+TRAINING_FIELDS = ("n_demos", "n_videos", "image_size", "stage1_name", "track_arm", "tracker", "track_steps",
+                   "track_flags", "policy_steps", "batch_size", "policy_flags", "act_flags", "diffusion_flags", "tasks")
+
+
 def _flags(prefix: str, **values) -> tuple[str, ...]:
     return tuple(f"--policy.{prefix}{key}={value}" for key, value in values.items())
 
 
+# The stage-2 budget, 3200 steps (about 50 minutes of MATE-guided training on one core), is where the learning
+# curves of cpu_curves put it: plain BC is flat from 1600 steps, the guided policy still climbs up to 3200
+# (benchmarks/RESULTS.md). cpu_paired evaluates those runs' final checkpoints (policies_from).
 CPU = Profile(
     name="cpu_paired", n_demos=10, n_videos=20, image_size=64, episode_length=150, eval_episodes=50,
-    eval_batch_size=EVAL_BATCH_SIZE, track_steps=400, policy_steps=400, batch_size=16,
+    eval_batch_size=EVAL_BATCH_SIZE, track_steps=400, policy_steps=3200, batch_size=16, policies_from="cpu_curves",
     track_flags=_flags("track_transformer.", dim=128, depth=4, heads=4, dim_head=32, ffn_hidden_dim=512,
                        image_size=64, patch_size=8),
     policy_flags=_flags("", image_size=64, patch_size=8, n_obs_steps=2, spatial_depth=2, temporal_depth=2,
                         head_hidden_dim=256),
     # LeRobot's learning-rate defaults suit 100k-step runs: ACT's 1e-5 (and no warm-up) barely moves a
-    # randomly initialised backbone in 400 steps, and diffusion's 500 warm-up steps would outlast the run.
+    # randomly initialised backbone in a few thousand steps, and diffusion's 500 warm-up steps are a sixth of the run.
     act_flags=_flags("", dim_model=256, n_heads=4, dim_feedforward=1024, chunk_size=20, n_action_steps=20,
                      optimizer_lr=1e-4, optimizer_lr_backbone=1e-4),
     diffusion_flags=_flags("", down_dims="[64,128,256]", num_inference_steps=10, horizon=16, n_action_steps=8,
@@ -120,8 +130,13 @@ CPU = Profile(
 # cpu profiles' budgets are read off these curves. LeRobot fits the cosine learning-rate decay to the run's
 # steps, so an earlier checkpoint is this run part-way through its decay, not an annealed run of that length: the
 # curve understates the shorter budgets, and a budget where it has flattened is safe.
-CURVES = replace(CPU, name="cpu_curves", policy_steps=3200, curve_steps=(200, 400, 800, 1600, 3200),
-                 stage1_from="cpu_paired")
+CURVES = replace(CPU, name="cpu_curves", curve_steps=(200, 400, 800, 1600, 3200), stage1_from="cpu_paired",
+                 policies_from=None)
+
+def _stage1_arm(arm: str, **changes) -> Profile:
+    """Profile ``cpu_track_<arm>``: cpu_paired with ``changes`` to its stage 1, its models beside cpu_paired's."""
+    return replace(CPU, name=f"cpu_track_{arm}", stage1_from="cpu_paired", track_arm=arm, policies_from=None, **changes)
+
 
 PROFILES = {
     "toy": Profile(
@@ -149,9 +164,6 @@ PROFILES = {
                             head_hidden_dim=256),
     ),
     "cpu_paired": CPU,
-    # Same data and trajectory models as cpu_paired, 4x the policy steps: does guidance pay off once stage 2
-    # has trained longer?
-    "cpu_paired_long": replace(CPU, name="cpu_paired_long", policy_steps=1600, stage1_from="cpu_paired"),
     "cpu_curves": CURVES,
     # Study arms on the learning-curve harness, each one change to cpu_curves (same data and trajectory models):
     # ACT's action chunking with temporal ensembling (10-step chunks, a prediction every step).
@@ -159,16 +171,14 @@ PROFILES = {
         *CURVES.policy_flags, *_flags("", chunk_size=10, n_action_steps=1, temporal_ensemble_coeff=0.01))),
     # Stage-1 arms, judged by held-out track error (``--track_models_only``), each one change to cpu_paired's stage 1:
     # a 10x learning rate with a 10% warm-up, decayed over the run (ATM's 1e-4 is tuned for ~100 epochs; the 400
-    # steps are half an epoch).
-    "cpu_track_lr1e3": replace(CPU, name="cpu_track_lr1e3", stage1_from="cpu_paired", track_arm="lr1e3", track_flags=(
-        *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=40, scheduler_decay_steps=400))),
-    # the same learning rate for 4x the steps (1.6 epochs of the videos): does more training get below zero motion?
-    "cpu_track_lr1e3_steps1600": replace(
-        CPU, name="cpu_track_lr1e3_steps1600", stage1_from="cpu_paired", track_arm="lr1e3_steps1600", track_steps=1600,
-        track_flags=(*CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=160,
-                                                scheduler_decay_steps=1600))),
-    # the simulator's exact tracks instead of LK's: how much of stage 1's error the labels cause
-    "cpu_track_sim": replace(CPU, name="cpu_track_sim", stage1_from="cpu_paired", track_arm="sim", tracker="sim"),
+    # steps are under one epoch of the videos) ...
+    "cpu_track_lr1e3": _stage1_arm("lr1e3", track_flags=(*CPU.track_flags, *_flags(
+        "", optimizer_lr=1e-3, scheduler_warmup_steps=40, scheduler_decay_steps=400))),
+    # ... the same for 4x the steps (1.6 epochs): does more training get below zero motion?
+    "cpu_track_lr1e3_steps1600": _stage1_arm("lr1e3_steps1600", track_steps=1600, track_flags=(
+        *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=160, scheduler_decay_steps=1600))),
+    # ... the simulator's exact tracks instead of LK's: how much of stage 1's error the labels cause
+    "cpu_track_sim": _stage1_arm("sim", tracker="sim"),
     "paper": Profile(
         name="paper", n_demos=10, n_videos=50, image_size=128, episode_length=500, eval_episodes=20,
         eval_batch_size=EVAL_BATCH_SIZE,
@@ -305,11 +315,24 @@ class Grid:
         flags = variant.policy_flags(profile)
         if track_dir is not None:
             flags.append(f"--policy.track_model_path={track_dir}")
-        out = self.cell_dir(suite, profile, variant, seed) / "train"
-        save_freq = math.gcd(*profile.curve_steps) if profile.curve_steps else max(1, profile.policy_steps // 4)
+        trainer = self.training_profile(profile)  # its curve checkpoints too, whichever profile trains the run first
+        out = self.cell_dir(suite, trainer, variant, seed) / "train"
+        save_freq = math.gcd(*trainer.curve_steps) if trainer.curve_steps else max(1, profile.policy_steps // 4)
         policy_dir, policy_seconds = self.train(variant.policy_type, demos, out, profile.policy_steps, profile, seed,
                                                 flags, save_freq=save_freq)  # fmt: skip
         return policy_dir, track_dir, {"track_model": track_seconds, "policy": policy_seconds}, routing
+
+    @staticmethod
+    def training_profile(profile: Profile) -> Profile:
+        """The profile whose stage-2 runs ``profile`` uses: its ``policies_from`` (checked to train alike), else itself."""
+        if profile.policies_from is None:
+            return profile
+        source = PROFILES[profile.policies_from]
+        differ = [f for f in TRAINING_FIELDS if getattr(profile, f) != getattr(source, f)]
+        if differ:
+            raise ValueError(f"profile {profile.name!r} evaluates the policies of {source.name!r} (policies_from), "
+                             f"but they train differently: {', '.join(differ)}")
+        return source
 
     def run_curve(self, suite_name: str, profile: Profile, variant_name: str, seed: int) -> list[dict]:
         """Learning curve: at each of ``curve_steps``, success on the validation seeds, one JSON per point.

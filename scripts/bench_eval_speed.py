@@ -65,7 +65,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "eval_speed.json")
     args = parser.parse_args()
     base = replace(PROFILES["cpu_paired"], name="eval_speed", n_demos=1, n_videos=1, track_steps=2, policy_steps=2,
-                   tasks={"metaworld": (args.task,)})  # fmt: skip
+                   tasks={"metaworld": (args.task,)}, policies_from=None)  # fmt: skip
     grid = Grid(work=args.work, cells=args.work / "cells", threads=args.threads)
     suite = _suites()["metaworld"]
     os.environ["LP_NUM_THREADS"] = str(args.threads)  # as the grid's runs render

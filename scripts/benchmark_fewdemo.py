@@ -8,8 +8,9 @@
 Variants: bc (no tracks), baseline (dense trajectory model), the Table 2 rows switch, linear_moe, cosine_moe,
 cosine_moe_tn, mm_moe, mate (the presets of configs/policy/; *_noaux: without the load-balancing loss), and
 LeRobot's act and diffusion trained on the same demos. Profiles: toy (seconds, for tests), demo, cpu_paired
-(50 paired evaluation episodes per task), cpu_paired_long, cpu_curves (learning curves on the validation
-seeds), paper (ATM's sizes). A rerun skips finished cells (and curve points) and reuses finished stages, so
+(50 paired evaluation episodes per task of the cpu_curves runs' final checkpoints), cpu_curves (learning
+curves on the validation seeds) and its arms cpu_curves_*, the stage-1 arms cpu_track_* (with
+--track_models_only), paper (ATM's sizes). A rerun skips finished cells (and curve points) and reuses finished stages, so
 the grid fills up over several runs.
 """
 

@@ -64,6 +64,12 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     stamp = point_file.stat().st_mtime_ns
     assert grid.run_curve("metaworld", curve, "bc", seed=0) == points and point_file.stat().st_mtime_ns == stamp
 
+    # a profile that evaluates another's stage-2 runs (as cpu_paired does cpu_curves'): no training of its own
+    evaluator = replace(PROFILES["toy"], name="toy_eval", stage1_from="toy", policies_from="toy")
+    evaluated = grid.run_cell("metaworld", evaluator, "mate", seed=0)
+    assert evaluated["train_seconds"] == cell["train_seconds"] and evaluated["per_episode"]["reach-v3"]["success"]
+    assert not (tmp_path / "work" / "metaworld_toy_eval" / "cells" / "mate_seed0" / "train").exists()
+
     # a stage-1 arm (simulator labels, another learning rate): its trajectory model trained beside the preset's
     # on labels of its own, judged in the report's stage-1 table
     toy = PROFILES["toy"]
@@ -116,10 +122,14 @@ def test_grids_side_by_side_record_a_suite_once(tmp_path):
     assert recorded == ["toy"] and paths[0] == paths[1]
 
 
-def test_longer_profile_reuses_the_stage1_of_its_source_profile(tmp_path):
-    """cpu_paired_long trains stage 2 longer on cpu_paired's recordings and trajectory models, not its own."""
-    cpu, cpu_long = PROFILES["cpu_paired"], PROFILES["cpu_paired_long"]
-    assert cpu_long.stage1_name == "cpu_paired" and cpu_long.policy_steps > cpu.policy_steps
+def test_profiles_share_stage1_and_stage2_runs_only_when_they_train_alike(tmp_path):
+    """cpu_curves trains on cpu_paired's recordings and trajectory models; cpu_paired evaluates the curve runs'
+    final checkpoints; a profile that trains otherwise cannot claim another's runs."""
+    cpu, curves = PROFILES["cpu_paired"], PROFILES["cpu_curves"]
+    assert curves.stage1_name == "cpu_paired" and Grid.training_profile(cpu) is curves
+    assert Grid.training_profile(curves) is curves and curves.policy_steps == max(curves.curve_steps)
+    with pytest.raises(ValueError, match="policy_steps"):
+        Grid.training_profile(replace(cpu, policy_steps=400))
     recorded = []
     suite = fake_suite(recorded)
     grid = Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None)
