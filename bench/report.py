@@ -228,40 +228,41 @@ def _stage1(models: list[dict]) -> list[str]:
                 "truly visible steps 1..T-1 of windows queried with the simulator's ground-truth points), one training "
                 "seed each; zero motion leaves every point at its query, so a model above it has not learned motion. "
                 "Arms change one thing in the stage-1 training of "
-                f"`{stage1}` (`python scripts/benchmark_fewdemo.py --track_models_only --profile <arm>`) and are "
-                "compared with the same preset unchanged, each preset with the dense baseline: the difference of "
-                "mean pixel error per held-out video (same windows and query points), 95% bootstrap interval over "
-                "the videos; lower is better.", "",
+                f"`{stage1}` (`python scripts/benchmark_fewdemo.py --track_models_only --profile <arm>`). Each "
+                "change is judged against the same preset without it, each preset against the dense baseline with "
+                "the same change: the difference of mean pixel error per held-out video (same windows and query "
+                "points), 95% bootstrap interval over the videos; lower is better.", "",
                 "| preset | change | steps | train min | " + " | ".join(f"{c}: median / p90" for c in columns)
-                + " | zero motion (all): median / p90 | all: mean (zero motion) | mean px - reference [95% interval] |",
-                "|---|---|---|---|" + "---|" * (len(columns) + 3)]  # fmt: skip
+                + " | zero motion (all): median / p90 | all: mean (zero motion) | the change: mean px - unchanged "
+                "[95% interval] | the preset: mean px - baseline with the same change |",
+                "|---|---|---|---|" + "---|" * (len(columns) + 4)]  # fmt: skip
         unchanged = {m["preset"]: m for m in chosen if not m["track_arm"]}
+        baseline = {m["track_arm"]: m for m in chosen if m["preset"] == "baseline"}
         for m in chosen:
             error = m["track_error"]
             values = [f"{error[c]['median_px']:.2f} / {error[c]['p90_px']:.2f}" if c in error else "" for c in columns]
             change = ", ".join(f"`{c}`" for c in m["changes"]) or "none"
-            reference = unchanged.get(m["preset"] if m["track_arm"] else "baseline")
             every = error["all"]
             zero_mean = f"{every['zero_motion_mean_px']:.2f}" if "zero_motion_mean_px" in every else "-"
             out.append(f"| {m['preset']} | {change} | {m['track_steps']} | {m['train_minutes']:.0f} | "
                        + " | ".join(values) + f" | {every['zero_motion_median_px']:.2f} / "
                        f"{every['zero_motion_p90_px']:.2f} | {every['mean_px']:.2f} ({zero_mean}) | "
-                       f"{_against(m, reference)} |")  # fmt: skip
+                       f"{_against(m, unchanged.get(m['preset']) if m['track_arm'] else None)} | "
+                       f"{_against(m, baseline.get(m['track_arm']) if m['preset'] != 'baseline' else None)} |")  # fmt: skip
         out.append("")
     return out
 
 
 def _against(model: dict, reference: dict | None) -> str:
     """The model's mean pixel error minus its reference's, paired over the held-out videos, and its verdict."""
-    if reference is None or reference is model:
-        return "reference" if reference is model else ""
+    if reference is None:
+        return ""
     a, b = (m["track_error"]["all"].get("per_episode_mean_px") for m in (model, reference))
     if not a or not b:
         return ""
     d, low, high, videos = paired_difference(a, b)
     verdict = "lower" if high < 0 else "higher" if low > 0 else "not resolved"
-    name = reference["preset"] + (f" `{reference['track_arm']}`" if reference["track_arm"] else "")
-    return f"{d:+.2f} [{low:+.2f}, {high:+.2f}] vs {name} ({videos} videos): {verdict}"
+    return f"{d:+.2f} [{low:+.2f}, {high:+.2f}] ({videos} videos): {verdict}"
 
 
 def _arm_change(arm: str, reference: str) -> str:

@@ -78,7 +78,8 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     record = grid.run_track_model("metaworld", arm, "mate")
     assert record["changes"] == ["optimizer_lr=0.001", "labels lk -> sim"] and record["train_minutes"] > 0
     assert Path(record["track_error"]["file"]).parent.name == "mate_sim" and record["track_error"]["all"]["n_errors"]
-    assert (tmp_path / "work" / "metaworld_toy" / "data" / "metaworld_videos_tracks_sim" / "meta" / "info.json").is_file()
+    labels = tmp_path / "work" / "metaworld_toy" / "data" / "metaworld_videos_tracks_sim"
+    assert (labels / "meta" / "info.json").is_file()
     assert grid.run_track_model("metaworld", arm, "mate") == record  # written once
     report = render_report([], track_models=load_track_models(tmp_path / "cells"))
     assert "trajectory models trained alone (stage 1 of `toy`" in report
@@ -185,17 +186,22 @@ def track_model_record(preset: str, arm: str, per_video: list[float], changes: t
 
 
 def test_stage1_table_pairs_each_model_with_its_reference_over_the_held_out_videos():
+    lr = ("optimizer_lr=0.001",)
     baseline = track_model_record("baseline", "", [2.0, 3.0, 4.0, 5.0])
-    faster = track_model_record("baseline", "lr1e3", [1.0, 2.0, 3.0, 4.0], ("optimizer_lr=0.001",))  # 1 px better each
+    faster = track_model_record("baseline", "lr1e3", [1.0, 2.0, 3.0, 4.0], lr)  # 1 px better on every video
     mate = track_model_record("mate", "", [2.5, 2.0, 4.5, 5.0])  # +0.5, -1, +0.5, 0: no consistent sign
-    report = render_report([], track_models=[mate, faster, baseline])
+    mate_faster = track_model_record("mate", "lr1e3", [1.5, 2.5, 3.5, 4.5], lr)  # +0.5 over the faster baseline
+    report = render_report([], track_models=[mate_faster, mate, faster, baseline])
 
     def row(prefix: str) -> str:
         return next(line for line in report.splitlines() if line.startswith(prefix))
 
-    assert row("| baseline | none | 400 | 9 |").endswith("| reference |")
-    assert "| -1.00 [-1.00, -1.00] vs baseline (4 videos): lower |" in row("| baseline | `optimizer_lr=0.001` |")
-    assert row("| mate | none |").endswith("vs baseline (4 videos): not resolved |")
+    assert row("| baseline | none | 400 | 9 |").endswith("|  |  |")  # the reference of both columns
+    assert row("| baseline | `optimizer_lr=0.001` |").endswith("| -1.00 [-1.00, -1.00] (4 videos): lower |  |")
+    assert row("| mate | none |").endswith("|  | +0.00 [-0.62, +0.50] (4 videos): not resolved |")
+    # the change against mate unchanged (-0.5 on average, mixed), the preset against the baseline with the same change
+    assert row("| mate | `optimizer_lr=0.001` |").endswith(
+        "(4 videos): not resolved | +0.50 [+0.50, +0.50] (4 videos): higher |")
 
 
 def test_report_without_cells_says_so():
