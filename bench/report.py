@@ -254,15 +254,24 @@ def _stage1(models: list[dict]) -> list[str]:
 
 
 def _against(model: dict, reference: dict | None) -> str:
-    """The model's mean pixel error minus its reference's, paired over the held-out videos, and its verdict."""
+    """The model's mean pixel error minus its reference's, paired over the held-out videos, and its verdict;
+    then the same per camera."""
     if reference is None:
         return ""
-    a, b = (m["track_error"]["all"].get("per_episode_mean_px") for m in (model, reference))
-    if not a or not b:
-        return ""
-    d, low, high, videos = paired_difference(a, b)
-    verdict = "lower" if high < 0 else "higher" if low > 0 else "not resolved"
-    return f"{d:+.2f} [{low:+.2f}, {high:+.2f}] ({videos} videos): {verdict}"
+    cameras = [c for c, row in model["track_error"].items() if isinstance(row, dict) and c != "all"]
+    parts = []
+    for camera in ["all", *sorted(cameras)]:
+        a, b = (m["track_error"].get(camera, {}).get("per_episode_mean_px") for m in (model, reference))
+        if not a or not b:
+            continue
+        d, low, high, videos = paired_difference(a, b)
+        interval = f"{d:+.2f} [{low:+.2f}, {high:+.2f}]"
+        if camera == "all":
+            verdict = "lower" if high < 0 else "higher" if low > 0 else "not resolved"
+            parts.append(f"{interval} ({videos} videos): {verdict}")
+        else:
+            parts.append(f"{camera} {interval}")
+    return "; ".join(parts)
 
 
 def _arm_change(arm: str, reference: str) -> str:

@@ -177,12 +177,15 @@ def test_report_compares_budgets_over_the_seeds_run_at_each():
 
 
 def track_model_record(preset: str, arm: str, per_video: list[float], changes: tuple[str, ...] = ()) -> dict:
-    """A stage-1 record of Grid.run_track_model with the fields the report reads (held-out error over all cameras)."""
+    """A stage-1 record of Grid.run_track_model with the fields the report reads: held-out error over all cameras
+    (``per_video``) and of its one camera, 1 px below it on every video."""
+    corner = [e - 1.0 for e in per_video]
     error = {"median_px": 1.0, "p90_px": 2.0, "mean_px": float(np.mean(per_video)), "zero_motion_median_px": 0.5,
              "zero_motion_p90_px": 3.0, "zero_motion_mean_px": 1.5, "n_errors": 10, "per_episode_mean_px": dict(enumerate(per_video))}  # fmt: skip
     return {"suite": "metaworld", "stage1": "cpu_paired", "preset": preset, "track_arm": arm, "track_steps": 400,
             "changes": list(changes), "train_minutes": 9.0,
-            "track_error": {"all": error, "dataset_root": "heldout", "file": "track_error.json"}}  # fmt: skip
+            "track_error": {"all": error, "corner": {**error, "per_episode_mean_px": dict(enumerate(corner))},
+                            "dataset_root": "heldout", "file": "track_error.json"}}  # fmt: skip
 
 
 def test_stage1_table_pairs_each_model_with_its_reference_over_the_held_out_videos():
@@ -197,11 +200,14 @@ def test_stage1_table_pairs_each_model_with_its_reference_over_the_held_out_vide
         return next(line for line in report.splitlines() if line.startswith(prefix))
 
     assert row("| baseline | none | 400 | 9 |").endswith("|  |  |")  # the reference of both columns
-    assert row("| baseline | `optimizer_lr=0.001` |").endswith("| -1.00 [-1.00, -1.00] (4 videos): lower |  |")
-    assert row("| mate | none |").endswith("|  | +0.00 [-0.62, +0.50] (4 videos): not resolved |")
+    assert row("| baseline | `optimizer_lr=0.001` |").endswith(
+        "| -1.00 [-1.00, -1.00] (4 videos): lower; corner -1.00 [-1.00, -1.00] |  |")  # all cameras, then each
+    assert row("| mate | none |").endswith(
+        "|  | +0.00 [-0.62, +0.50] (4 videos): not resolved; corner +0.00 [-0.62, +0.50] |")
     # the change against mate unchanged (-0.5 on average, mixed), the preset against the baseline with the same change
-    assert row("| mate | `optimizer_lr=0.001` |").endswith(
-        "(4 videos): not resolved | +0.50 [+0.50, +0.50] (4 videos): higher |")
+    changed, preset = row("| mate | `optimizer_lr=0.001` |").split(" | ")[-2:]
+    assert changed.startswith("-0.50 [") and "(4 videos): not resolved; corner -0.50 [" in changed
+    assert preset == "+0.50 [+0.50, +0.50] (4 videos): higher; corner +0.50 [+0.50, +0.50] |"
 
 
 def test_report_without_cells_says_so():
