@@ -43,8 +43,9 @@ EVAL_BATCH_SIZE = 10  # episodes per vector env in the cpu profiles (speed: benc
 @dataclass(frozen=True)
 class Profile:
     """Sizes of one benchmark scale: ``toy`` (tests), ``demo`` (``make demo``), ``cpu_paired`` (the CPU
-    benchmark: 50 paired evaluation episodes per task), ``cpu_curves`` (learning curves on the validation seeds), ``paper`` (ATM's sizes and protocol: 20
-    episodes per task). Timings of each: ``benchmarks/MEASUREMENTS.md``.
+    benchmark: 50 paired evaluation episodes per task), ``cpu_curves`` (learning curves on the validation
+    seeds), ``paper`` (ATM's sizes and protocol: 20 episodes per task). Timings of each:
+    ``benchmarks/MEASUREMENTS.md``.
 
     ``eval_batch_size`` episodes run side by side in one vector env (LeRobot's batched evaluation), each env
     in a process of its own with ``eval_async_envs`` (``--eval.use_async_envs``);
@@ -132,6 +133,7 @@ CPU = Profile(
 # curve understates the shorter budgets, and a budget where it has flattened is safe.
 CURVES = replace(CPU, name="cpu_curves", curve_steps=(200, 400, 800, 1600, 3200), stage1_from="cpu_paired",
                  policies_from=None)
+
 
 def _stage1_arm(arm: str, **changes) -> Profile:
     """Profile ``cpu_track_<arm>``: cpu_paired with ``changes`` to its stage 1, its models beside cpu_paired's."""
@@ -324,7 +326,8 @@ class Grid:
 
     @staticmethod
     def training_profile(profile: Profile) -> Profile:
-        """The profile whose stage-2 runs ``profile`` uses: its ``policies_from`` (checked to train alike), else itself."""
+        """The profile whose stage-2 runs ``profile`` uses: its ``policies_from`` (checked to train alike), else
+        itself."""
         if profile.policies_from is None:
             return profile
         source = PROFILES[profile.policies_from]

@@ -244,11 +244,12 @@ def _stage1(models: list[dict]) -> list[str]:
             change = ", ".join(f"`{c}`" for c in m["changes"]) or "none"
             every = error["all"]
             zero_mean = f"{every['zero_motion_mean_px']:.2f}" if "zero_motion_mean_px" in every else "-"
+            changed = _against(m, unchanged.get(m["preset"]) if m["track_arm"] else None)
+            versus_baseline = _against(m, baseline.get(m["track_arm"]) if m["preset"] != "baseline" else None)
             out.append(f"| {m['preset']} | {change} | {m['track_steps']} | {m['train_minutes']:.0f} | "
                        + " | ".join(values) + f" | {every['zero_motion_median_px']:.2f} / "
-                       f"{every['zero_motion_p90_px']:.2f} | {every['mean_px']:.2f} ({zero_mean}) | "
-                       f"{_against(m, unchanged.get(m['preset']) if m['track_arm'] else None)} | "
-                       f"{_against(m, baseline.get(m['track_arm']) if m['preset'] != 'baseline' else None)} |")  # fmt: skip
+                       f"{every['zero_motion_p90_px']:.2f} | {every['mean_px']:.2f} ({zero_mean}) | {changed} | "
+                       f"{versus_baseline} |")  # fmt: skip
         out.append("")
     return out
 
@@ -573,7 +574,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
     out += _power(cells)
     if figures_dir is not None:
         present = {name: caption for name, caption in FIGURES.items() if (figures_dir / name).is_file()}
-        rendered = figures_dir / "tracks_render.json"  # benchmarks/make_figures.sh: which policy, seed and outcome
+        rendered = figures_dir / "tracks_render.json"  # benchmarks/render_track_videos.sh: policy, seed, outcome
         episodes = json.loads(rendered.read_text()) if rendered.is_file() else {}
         for gif in sorted(figures_dir.glob("tracks_*.gif")):  # scripts/render_policy_tracks.py
             present[gif.name] = (f"A `mate` policy's rollout ({gif.stem.removeprefix('tracks_')}) with the tracks "
@@ -582,7 +583,8 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
             if (episode := episodes.get(f"{task}_episode0")) and "policy" in episode:
                 steps = episode["steps"]
                 outcome = f"success in {steps} steps" if episode["success"] else f"failure ({steps} steps)"
-                policy = episode["policy"][episode["policy"].find("outputs/"):]
+                policy = episode["policy"]
+                policy = policy[policy.index("outputs/") :] if "outputs/" in policy else policy  # repo-relative
                 present[gif.name] += f" Policy `{policy}`, env seed {episode['seed']}: {outcome}."
         if present:
             out += ["## Figures", ""]

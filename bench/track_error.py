@@ -23,7 +23,8 @@ def cell_summary(path: Path) -> dict:
     results = json.loads(Path(path).read_text())
     return {
         "dataset_root": results["dataset_root"], "file": str(path),
-        **{camera: {key: row[key] for key in SUMMARY_KEYS if key in row} for camera, row in results["accuracy"].items()},
+        **{camera: {key: row[key] for key in SUMMARY_KEYS if key in row}  # files before per-video means lack them
+           for camera, row in results["accuracy"].items()},
     }  # fmt: skip
 
 

@@ -10,8 +10,8 @@ cosine_moe_tn, mm_moe, mate (the presets of configs/policy/; *_noaux: without th
 LeRobot's act and diffusion trained on the same demos. Profiles: toy (seconds, for tests), demo, cpu_paired
 (50 paired evaluation episodes per task of the cpu_curves runs' final checkpoints), cpu_curves (learning
 curves on the validation seeds) and its arms cpu_curves_*, the stage-1 arms cpu_track_* (with
---track_models_only), paper (ATM's sizes). A rerun skips finished cells (and curve points) and reuses finished stages, so
-the grid fills up over several runs.
+--track_models_only), paper (ATM's sizes). A rerun skips finished cells (and curve points) and reuses finished
+stages, so the grid fills up over several runs.
 """
 
 import argparse

@@ -11,7 +11,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 
-from bench.report import EXECUTION_SECTIONS, load_cells, load_curve_points, load_track_models, render_report  # noqa: E402
+from bench.report import (  # noqa: E402
+    EXECUTION_SECTIONS,
+    load_cells,
+    load_curve_points,
+    load_track_models,
+    render_report,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 

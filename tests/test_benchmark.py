@@ -181,7 +181,8 @@ def track_model_record(preset: str, arm: str, per_video: list[float], changes: t
     (``per_video``) and of its one camera, 1 px below it on every video."""
     corner = [e - 1.0 for e in per_video]
     error = {"median_px": 1.0, "p90_px": 2.0, "mean_px": float(np.mean(per_video)), "zero_motion_median_px": 0.5,
-             "zero_motion_p90_px": 3.0, "zero_motion_mean_px": 1.5, "n_errors": 10, "per_episode_mean_px": dict(enumerate(per_video))}  # fmt: skip
+             "zero_motion_p90_px": 3.0, "zero_motion_mean_px": 1.5, "n_errors": 10,
+             "per_episode_mean_px": dict(enumerate(per_video))}  # fmt: skip
     return {"suite": "metaworld", "stage1": "cpu_paired", "preset": preset, "track_arm": arm, "track_steps": 400,
             "changes": list(changes), "train_minutes": 9.0,
             "track_error": {"all": error, "corner": {**error, "per_episode_mean_px": dict(enumerate(corner))},
