@@ -108,6 +108,11 @@ def _flags(prefix: str, **values) -> tuple[str, ...]:
     return tuple(f"--policy.{prefix}{key}={value}" for key, value in values.items())
 
 
+def added_flags(flags: tuple[str, ...], reference: tuple[str, ...]) -> list[str]:
+    """The flags of ``flags`` that ``reference`` lacks, without ``--policy.``: what an arm changes."""
+    return [flag.removeprefix("--policy.") for flag in flags if flag not in reference]
+
+
 # The stage-2 budget, 3200 steps (about 50 minutes of MATE-guided training on one core), is where the learning
 # curves of cpu_curves put it: plain BC is flat from 1600 steps, the guided policy still climbs up to 3200
 # (benchmarks/RESULTS.md). cpu_paired evaluates those runs' final checkpoints (policies_from).
@@ -393,7 +398,7 @@ class Grid:
             return json.loads(path.read_text())
         track_dir, seconds, routing = self.track_model(suite_name, profile, variant_name)
         source = PROFILES.get(profile.stage1_name, profile)
-        changes = [flag.removeprefix("--policy.") for flag in profile.track_flags if flag not in source.track_flags]
+        changes = added_flags(profile.track_flags, source.track_flags)
         if profile.tracker != source.tracker:
             changes.append(f"labels {source.tracker} -> {profile.tracker}")
         if profile.track_steps != source.track_steps:

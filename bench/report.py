@@ -277,12 +277,11 @@ def _against(model: dict, reference: dict | None) -> str:
 
 def _arm_change(arm: str, reference: str) -> str:
     """The policy flags an arm's profile sets beyond its reference's (what the arm changes)."""
-    from bench.grid import PROFILES
+    from bench.grid import PROFILES, added_flags
 
     if arm not in PROFILES:
         return f"`{arm}`"
-    base = set(PROFILES[reference].policy_flags)
-    extra = [flag.removeprefix("--policy.") for flag in PROFILES[arm].policy_flags if flag not in base]
+    extra = added_flags(PROFILES[arm].policy_flags, PROFILES[reference].policy_flags)
     return f"`{arm}`: " + ", ".join(f"`{flag}`" for flag in extra)
 
 
