@@ -250,19 +250,47 @@ def _stage1(models: list[dict]) -> list[str]:
                        + " | ".join(values) + f" | {every['zero_motion_median_px']:.2f} / "
                        f"{every['zero_motion_p90_px']:.2f} | {every['mean_px']:.2f} ({zero_mean}) | {changed} | "
                        f"{versus_baseline} |")  # fmt: skip
-        out.append("")
+        out += ["", *_stage1_moving(chosen, columns, unchanged, baseline)]
     return out
 
 
-def _against(model: dict, reference: dict | None) -> str:
+def _stage1_moving(chosen: list[dict], columns: list[str], unchanged: dict, baseline: dict) -> list[str]:
+    """The stage-1 table again over the moving point-steps only: where a model must predict motion to score."""
+    scored = [m for m in chosen if "moving_mean_px" in m["track_error"]["all"]]
+    if not scored:
+        return []
+    threshold = scored[0]["track_error"]["all"]["moving_min_px"]
+    out = [f"On the moving point-steps only (the truth over {threshold:g} px from the query; zero motion's error "
+           "there is the true displacement): the same models, changes and pairings.", "",
+           "| preset | change | " + " | ".join(f"{c}: moving share, mean (zero motion)" for c in columns)
+           + " | all: median / p90 (zero motion) | the change: moving mean px - unchanged | the preset: moving "
+           "mean px - baseline with the same change |",
+           "|---|---|" + "---|" * (len(columns) + 3)]  # fmt: skip
+    for m in scored:
+        error, every = m["track_error"], m["track_error"]["all"]
+        values = [f"{100 * error[c]['moving_fraction']:.0f}%, {error[c]['moving_mean_px']:.2f} "
+                  f"({error[c]['moving_zero_motion_mean_px']:.2f})" if "moving_mean_px" in error.get(c, {}) else ""
+                  for c in columns]  # fmt: skip
+        change = ", ".join(f"`{c}`" for c in m["changes"]) or "none"
+        key = "per_episode_moving_mean_px"
+        changed = _against(m, unchanged.get(m["preset"]) if m["track_arm"] else None, key)
+        versus_baseline = _against(m, baseline.get(m["track_arm"]) if m["preset"] != "baseline" else None, key)
+        out.append(f"| {m['preset']} | {change} | " + " | ".join(values)
+                   + f" | {every['moving_median_px']:.2f} / {every['moving_p90_px']:.2f} "
+                   f"({every['moving_zero_motion_median_px']:.2f} / {every['moving_zero_motion_p90_px']:.2f}) | "
+                   f"{changed} | {versus_baseline} |")  # fmt: skip
+    return [*out, ""]
+
+
+def _against(model: dict, reference: dict | None, per_video: str = "per_episode_mean_px") -> str:
     """The model's mean pixel error minus its reference's, paired over the held-out videos, and its verdict;
-    then the same per camera."""
+    then the same per camera. ``per_video``: the per-video means compared (all or moving point-steps)."""
     if reference is None:
         return ""
     cameras = [c for c, row in model["track_error"].items() if isinstance(row, dict) and c != "all"]
     parts = []
     for camera in ["all", *sorted(cameras)]:
-        a, b = (m["track_error"].get(camera, {}).get("per_episode_mean_px") for m in (model, reference))
+        a, b = (m["track_error"].get(camera, {}).get(per_video) for m in (model, reference))
         if not a or not b:
             continue
         d, low, high, videos = paired_difference(a, b)

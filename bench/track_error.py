@@ -14,7 +14,9 @@ import numpy as np
 HELDOUT_RECORD_SEED = 1
 TRACK_ERROR_FILE = "track_error.json"  # in the trajectory model's folder, with track_error.png beside it
 SUMMARY_KEYS = ("median_px", "p90_px", "mean_px", "zero_motion_median_px", "zero_motion_p90_px",
-                "zero_motion_mean_px", "n_errors", "per_episode_mean_px")
+                "zero_motion_mean_px", "n_errors", "per_episode_mean_px", "moving_min_px", "moving_fraction",
+                "moving_median_px", "moving_p90_px", "moving_mean_px", "moving_zero_motion_median_px",
+                "moving_zero_motion_p90_px", "moving_zero_motion_mean_px", "per_episode_moving_mean_px")
 
 
 def cell_summary(path: Path) -> dict:
@@ -23,7 +25,7 @@ def cell_summary(path: Path) -> dict:
     results = json.loads(Path(path).read_text())
     return {
         "dataset_root": results["dataset_root"], "file": str(path),
-        **{camera: {key: row[key] for key in SUMMARY_KEYS if key in row}  # files before per-video means lack them
+        **{camera: {key: row[key] for key in SUMMARY_KEYS if key in row}  # older files lack the later keys
            for camera, row in results["accuracy"].items()},
     }  # fmt: skip
 

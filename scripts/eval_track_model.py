@@ -8,7 +8,8 @@ the simulator's ground-truth tracks) and should be recorded with another ``--see
 Every ``--window_stride`` frames the model is queried with ground-truth points visible at that frame; its
 predicted tracks are compared with the truth over its horizon where the points are truly visible. Prints,
 per camera, the median / p90 / mean pixel error beside the same for zero motion (every point staying at its
-query: what a model that learned no motion scores), and writes everything, with the median error per horizon
+query: what a model that learned no motion scores), and the mean over the moving point-steps only (the truth
+over 2 px from the query; their share of all), and writes everything, with the median error per horizon
 step, to the JSON file. ``--plot`` draws true and predicted tracks on frames of one held-out video.
 """
 
@@ -80,7 +81,9 @@ def main() -> None:
         "accuracy": accuracy, "cpu_count": os.cpu_count(),
     }  # fmt: skip
     columns = {"median px": "median_px", "p90 px": "p90_px", "mean px": "mean_px",
-               "0-motion med": "zero_motion_median_px", "0-motion p90": "zero_motion_p90_px"}  # fmt: skip
+               "0-motion med": "zero_motion_median_px", "0-motion p90": "zero_motion_p90_px",
+               "moving share": "moving_fraction", "moving mean": "moving_mean_px",
+               "0-motion mov.": "moving_zero_motion_mean_px"}  # fmt: skip
     print(f"{'camera':<10}{'size':>10}" + "".join(f"{name:>14}" for name in columns) + f"{'n':>10}")
     for camera, row in accuracy.items():
         size = "x".join(map(str, row["image_size"])) if camera != "all" and row["image_size"] else ""

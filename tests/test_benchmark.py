@@ -176,13 +176,19 @@ def test_report_compares_budgets_over_the_seeds_run_at_each():
     assert "| mate | 10.0 |" not in report.split("each training budget")[1]
 
 
-def track_model_record(preset: str, arm: str, per_video: list[float], changes: tuple[str, ...] = ()) -> dict:
+def track_model_record(preset: str, arm: str, per_video: list[float], changes: tuple[str, ...] = (),
+                       moving: list[float] | None = None) -> dict:  # fmt: skip
     """A stage-1 record of Grid.run_track_model with the fields the report reads: held-out error over all cameras
-    (``per_video``) and of its one camera, 1 px below it on every video."""
+    (``per_video``; ``moving``: over the moving point-steps) and of its one camera, 1 px below it on every video."""
     corner = [e - 1.0 for e in per_video]
     error = {"median_px": 1.0, "p90_px": 2.0, "mean_px": float(np.mean(per_video)), "zero_motion_median_px": 0.5,
              "zero_motion_p90_px": 3.0, "zero_motion_mean_px": 1.5, "n_errors": 10,
              "per_episode_mean_px": dict(enumerate(per_video))}  # fmt: skip
+    if moving is not None:
+        error.update({"moving_min_px": 2.0, "moving_fraction": 0.25, "moving_median_px": 4.0, "moving_p90_px": 6.0,
+                      "moving_mean_px": float(np.mean(moving)), "moving_zero_motion_median_px": 3.5,
+                      "moving_zero_motion_p90_px": 5.5, "moving_zero_motion_mean_px": 4.5,
+                      "per_episode_moving_mean_px": dict(enumerate(moving))})  # fmt: skip
     return {"suite": "metaworld", "stage1": "cpu_paired", "preset": preset, "track_arm": arm, "track_steps": 400,
             "changes": list(changes), "train_minutes": 9.0,
             "track_error": {"all": error, "corner": {**error, "per_episode_mean_px": dict(enumerate(corner))},
@@ -209,6 +215,18 @@ def test_stage1_table_pairs_each_model_with_its_reference_over_the_held_out_vide
     changed, preset = row("| mate | `optimizer_lr=0.001` |").split(" | ")[-2:]
     assert changed.startswith("-0.50 [") and "(4 videos): not resolved; corner -0.50 [" in changed
     assert preset == "+0.50 [+0.50, +0.50] (4 videos): higher; corner +0.50 [+0.50, +0.50] |"
+
+
+def test_stage1_table_on_moving_points_pairs_the_moving_means():
+    baseline = track_model_record("baseline", "", [2.0, 3.0], moving=[5.0, 6.0])
+    mate = track_model_record("mate", "", [2.0, 3.0], moving=[4.0, 5.0])  # the same overall, 1 px better moving
+    report = render_report([], track_models=[mate, baseline])
+    moving = report.split("On the moving point-steps only (the truth over 2 px")[1]
+    row = next(line for line in moving.splitlines() if line.startswith("| mate | none |"))
+    assert "| 25%, 4.50 (4.50) |" in row and "| 4.00 / 6.00 (3.50 / 5.50) |" in row
+    assert row.endswith("| -1.00 [-1.00, -1.00] (2 videos): lower; corner -1.00 [-1.00, -1.00] |")
+    older = track_model_record("baseline", "", [2.0, 3.0])  # records from before the moving metric
+    assert "On the moving point-steps" not in render_report([], track_models=[older])
 
 
 def test_report_without_cells_says_so():

@@ -16,7 +16,13 @@ from bench.synthetic import make_synthetic_track_dataset
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 from lerobot_mate.recording import ground_truth_path
 from lerobot_mate.tracks.annotate import load_episode_tracks
-from lerobot_mate.tracks.evaluate import TrackErrorTally, evaluate_track_model, query_windows, window_errors
+from lerobot_mate.tracks.evaluate import (
+    MOVING_MIN_PX,
+    TrackErrorTally,
+    evaluate_track_model,
+    query_windows,
+    window_errors,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 SIZE, HORIZON, POOL = 32, 16, 48
@@ -49,6 +55,25 @@ def test_window_errors_score_visible_steps_inside_the_episode_in_pixels():
     assert summary["p90_px"] == pytest.approx(5.0) and summary["zero_motion_mean_px"] == pytest.approx(1 / 3)
     assert summary["per_step_median_px"] == {1: pytest.approx(2.0), 2: pytest.approx(5.0), 3: pytest.approx(5.0)}
     assert summary["per_episode_mean_px"] == {0: pytest.approx(5.0), 1: pytest.approx(1.5)}  # per video, paired unit
+
+
+def test_moving_points_are_scored_apart_from_the_static_ones():
+    """Zero motion's error is the true displacement: point-steps over MOVING_MIN_PX from the query form the
+    moving subset, where a model that learned no motion cannot be exact."""
+    tally = TrackErrorTally()
+    moved = MOVING_MIN_PX + 1.0
+    # video 0: a static point predicted exactly, a moving one predicted 1 px off; video 1: one moving, 3 px off
+    tally.add(np.array([1]), np.array([[0.0, 1.0]]), np.array([[0.0, moved]]), np.array([[True, True]]))
+    tally.add(np.array([1, 2]), np.array([[3.0], [9.0]]), np.array([[moved], [moved]]), np.array([[True], [False]]),
+              episode=1)  # fmt: skip
+    summary = tally.summary()
+    assert summary["moving_min_px"] == MOVING_MIN_PX and summary["moving_fraction"] == pytest.approx(2 / 3)
+    assert summary["moving_mean_px"] == pytest.approx(2.0) and summary["moving_zero_motion_mean_px"] == moved
+    assert summary["per_episode_moving_mean_px"] == {0: pytest.approx(1.0), 1: pytest.approx(3.0)}
+    assert summary["mean_px"] == pytest.approx(4 / 3)  # the overall mean keeps the static point
+    static = TrackErrorTally()
+    static.add(np.array([1]), np.array([[0.5]]), np.array([[0.5]]), np.array([[True]]))
+    assert static.summary()["per_episode_moving_mean_px"] == {} and np.isnan(static.summary()["moving_mean_px"])
 
 
 def test_query_windows_pick_points_visible_at_the_start():
@@ -129,6 +154,9 @@ def test_script_scores_a_trained_model_on_heldout_videos_end_to_end(tmp_path):
               for t in range(0, len(xy), 4) for s in range(1, min(HORIZON, len(xy) - t))]  # fmt: skip
     assert row["n_errors"] == sum(map(len, motion)) == POOL * sum(len(m) // POOL for m in motion)
     assert row["zero_motion_median_px"] == pytest.approx(float(np.median(np.concatenate(motion))), rel=1e-4)
+    moving = np.concatenate(motion)[np.concatenate(motion) > MOVING_MIN_PX]  # the squares' points
+    assert len(moving) and row["moving_fraction"] == pytest.approx(len(moving) / row["n_errors"])
+    assert row["moving_zero_motion_mean_px"] == pytest.approx(float(moving.mean()), rel=1e-4)
     assert np.isfinite(row["median_px"]) and row["p90_px"] >= row["median_px"] >= 0
     picture = iio.imread(plot)
     assert picture.shape == (2 * 4 * SIZE, 4 * 4 * SIZE, 3) and picture.std() > 0  # 2 rows x 4 windows, x4 scale

@@ -179,10 +179,19 @@ def _episode_count(dataset: LeRobotDataset, max_episodes: int | None) -> int:
     return total if max_episodes is None else min(max_episodes, total)
 
 
+# A point-step counts as moving when the truth lies this far from the query (pixels of the stored video): well
+# beyond LK's median error on these videos (0.4-0.5 px), so the subset is motion, not label noise.
+MOVING_MIN_PX = 2.0
+
+
 @dataclass
 class TrackErrorTally:
     """Pixel errors at truly visible steps, overall and per horizon step, of a model and of zero motion
-    (every point staying at its query: the error a model that learned no motion gets)."""
+    (every point staying at its query: the error a model that learned no motion gets).
+
+    Zero motion's error is the point's true displacement, so it also picks out the moving point-steps
+    (``MOVING_MIN_PX``): most queried points are static scene points, where standing still is exact and the
+    overall error says little about whether motion was learned."""
 
     errors: list[np.ndarray] = field(default_factory=list)
     zero_motion: list[np.ndarray] = field(default_factory=list)
@@ -212,27 +221,43 @@ class TrackErrorTally:
             total.episodes += tally.episodes
         return total
 
-    def per_episode_mean(self) -> dict[int, float]:
-        """Mean pixel error over each video's scored point-steps: the unit two models are compared on
-        (the same windows and query points of the same held-out video)."""
+    def per_episode_mean(self, moving_only: bool = False) -> dict[int, float]:
+        """Mean pixel error over each video's scored point-steps (``moving_only``: its moving ones): the unit
+        two models are compared on (the same windows and query points of the same held-out video)."""
         grouped: dict[int, list[np.ndarray]] = {}
-        for episode, errors in zip(self.episodes, self.errors, strict=True):
+        for episode, errors in zip(self.episodes, self._errors(moving_only), strict=True):
             grouped.setdefault(episode, []).append(errors)
-        means = {episode: float(np.concatenate(parts).mean()) for episode, parts in sorted(grouped.items())}
+        means = {episode: float(np.concatenate(parts).mean()) if sum(map(len, parts)) else float("nan")
+                 for episode, parts in sorted(grouped.items())}  # fmt: skip
         return {episode: mean for episode, mean in means.items() if np.isfinite(mean)}
+
+    def _errors(self, moving_only: bool) -> list[np.ndarray]:
+        if not moving_only:
+            return self.errors
+        return [errors[motion > MOVING_MIN_PX] for errors, motion in zip(self.errors, self.zero_motion, strict=True)]
 
     def summary(self) -> dict:
         """``median_px``/``p90_px``/``mean_px``, ``zero_motion_*`` the same for zero motion, ``per_step_median_px``
         (steps ahead -> median; step 0, the query, is not scored), ``per_episode_mean_px`` (video index -> mean),
-        ``n_errors`` and ``n_windows``."""
+        ``n_errors`` and ``n_windows``; ``moving_*``, ``moving_zero_motion_*``, ``moving_fraction`` and
+        ``per_episode_moving_mean_px`` the same over the moving point-steps (truth over ``MOVING_MIN_PX`` from
+        the query)."""
+        n_errors = int(sum(map(len, self.errors)))
+        moving = self._errors(moving_only=True)
+        moving_truth = [motion[motion > MOVING_MIN_PX] for motion in self.zero_motion]
         return {
             "n_windows": self.n_windows,
-            "n_errors": int(sum(map(len, self.errors))),
+            "n_errors": n_errors,
             **_percentiles(self.errors, ""),
             **_percentiles(self.zero_motion, "zero_motion_"),
             "per_step_median_px": {step: _percentiles(self.per_step[step], "")["median_px"]
                                    for step in sorted(self.per_step)},  # fmt: skip
             "per_episode_mean_px": self.per_episode_mean(),
+            "moving_min_px": MOVING_MIN_PX,
+            "moving_fraction": sum(map(len, moving)) / n_errors if n_errors else float("nan"),
+            **_percentiles(moving, "moving_"),
+            **_percentiles(moving_truth, "moving_zero_motion_"),
+            "per_episode_moving_mean_px": self.per_episode_mean(moving_only=True),
         }
 
 
