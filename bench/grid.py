@@ -181,9 +181,12 @@ PROFILES = {
     # steps are under one epoch of the videos) ...
     "cpu_track_lr1e3": _stage1_arm("lr1e3", track_flags=(*CPU.track_flags, *_flags(
         "", optimizer_lr=1e-3, scheduler_warmup_steps=40, scheduler_decay_steps=400))),
-    # ... the same for 4x the steps (1.6 epochs): does more training get below zero motion?
+    # ... the same for 4x the steps (3.6 epochs of the 7042 frames): does more training get below zero motion?
     "cpu_track_lr1e3_steps1600": _stage1_arm("lr1e3_steps1600", track_steps=1600, track_flags=(
         *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=160, scheduler_decay_steps=1600))),
+    # ... and 8x (7.3 epochs, about the 60 minutes stage 1 may take): the 1600-step model learned the most motion
+    "cpu_track_lr1e3_steps3200": _stage1_arm("lr1e3_steps3200", track_steps=3200, track_flags=(
+        *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=320, scheduler_decay_steps=3200))),
     # ... the simulator's exact tracks instead of LK's: how much of stage 1's error the labels cause
     "cpu_track_sim": _stage1_arm("sim", tracker="sim"),
     "paper": Profile(
