@@ -176,6 +176,10 @@ PROFILES = {
     # ACT's action chunking with temporal ensembling (10-step chunks, a prediction every step).
     "cpu_curves_chunks": replace(CURVES, name="cpu_curves_chunks", policy_flags=(
         *CURVES.policy_flags, *_flags("", chunk_size=10, n_action_steps=1, temporal_ensemble_coeff=0.01))),
+    # ACT's execution as the act rows run it (20-step chunks, executed open-loop): the trajectory model then runs
+    # once per chunk, a twentieth of the evaluation's trajectory-model calls.
+    "cpu_curves_open_chunks": replace(CURVES, name="cpu_curves_open_chunks", policy_flags=(
+        *CURVES.policy_flags, *_flags("", chunk_size=20, n_action_steps=20))),
     # Stage-1 arms, judged by held-out track error (``--track_models_only``), each one change to cpu_paired's stage 1:
     # a 10x learning rate with a 10% warm-up, decayed over the run (ATM's 1e-4 is tuned for ~100 epochs; the 400
     # steps are under one epoch of the videos) ...
@@ -184,9 +188,6 @@ PROFILES = {
     # ... the same for 4x the steps (3.6 epochs of the 7042 frames): does more training get below zero motion?
     "cpu_track_lr1e3_steps1600": _stage1_arm("lr1e3_steps1600", track_steps=1600, track_flags=(
         *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=160, scheduler_decay_steps=1600))),
-    # ... and 8x (7.3 epochs, about the 60 minutes stage 1 may take): the 1600-step model learned the most motion
-    "cpu_track_lr1e3_steps3200": _stage1_arm("lr1e3_steps3200", track_steps=3200, track_flags=(
-        *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=320, scheduler_decay_steps=3200))),
     # ... the simulator's exact tracks instead of LK's: how much of stage 1's error the labels cause
     "cpu_track_sim": _stage1_arm("sim", tracker="sim"),
     "paper": Profile(
