@@ -241,15 +241,12 @@ def _stage1(models: list[dict]) -> list[str]:
         for m in chosen:
             error = m["track_error"]
             values = [f"{error[c]['median_px']:.2f} / {error[c]['p90_px']:.2f}" if c in error else "" for c in columns]
-            change = ", ".join(f"`{c}`" for c in m["changes"]) or "none"
             every = error["all"]
             zero_mean = f"{every['zero_motion_mean_px']:.2f}" if "zero_motion_mean_px" in every else "-"
-            changed = _against(m, unchanged.get(m["preset"]) if m["track_arm"] else None)
-            versus_baseline = _against(m, baseline.get(m["track_arm"]) if m["preset"] != "baseline" else None)
-            out.append(f"| {m['preset']} | {change} | {m['track_steps']} | {m['train_minutes']:.0f} | "
+            out.append(f"| {m['preset']} | {_change_label(m)} | {m['track_steps']} | {m['train_minutes']:.0f} | "
                        + " | ".join(values) + f" | {every['zero_motion_median_px']:.2f} / "
-                       f"{every['zero_motion_p90_px']:.2f} | {every['mean_px']:.2f} ({zero_mean}) | {changed} | "
-                       f"{versus_baseline} |")  # fmt: skip
+                       f"{every['zero_motion_p90_px']:.2f} | {every['mean_px']:.2f} ({zero_mean}) | "
+                       + " | ".join(_pairings(m, unchanged, baseline, "per_episode_mean_px")) + " |")  # fmt: skip
         out += ["", *_stage1_moving(chosen, columns, unchanged, baseline)]
     return out
 
@@ -271,18 +268,25 @@ def _stage1_moving(chosen: list[dict], columns: list[str], unchanged: dict, base
         values = [f"{100 * error[c]['moving_fraction']:.0f}%, {error[c]['moving_mean_px']:.2f} "
                   f"({error[c]['moving_zero_motion_mean_px']:.2f})" if "moving_mean_px" in error.get(c, {}) else ""
                   for c in columns]  # fmt: skip
-        change = ", ".join(f"`{c}`" for c in m["changes"]) or "none"
-        key = "per_episode_moving_mean_px"
-        changed = _against(m, unchanged.get(m["preset"]) if m["track_arm"] else None, key)
-        versus_baseline = _against(m, baseline.get(m["track_arm"]) if m["preset"] != "baseline" else None, key)
-        out.append(f"| {m['preset']} | {change} | " + " | ".join(values)
+        out.append(f"| {m['preset']} | {_change_label(m)} | " + " | ".join(values)
                    + f" | {every['moving_median_px']:.2f} / {every['moving_p90_px']:.2f} "
                    f"({every['moving_zero_motion_median_px']:.2f} / {every['moving_zero_motion_p90_px']:.2f}) | "
-                   f"{changed} | {versus_baseline} |")  # fmt: skip
+                   + " | ".join(_pairings(m, unchanged, baseline, "per_episode_moving_mean_px")) + " |")  # fmt: skip
     return [*out, ""]
 
 
-def _against(model: dict, reference: dict | None, per_video: str = "per_episode_mean_px") -> str:
+def _change_label(model: dict) -> str:
+    return ", ".join(f"`{c}`" for c in model["changes"]) or "none"
+
+
+def _pairings(model: dict, unchanged: dict, baseline: dict, per_video: str) -> tuple[str, str]:
+    """The stage-1 tables' two comparisons of ``model``: against the same preset without its change (an arm
+    only), and against the dense baseline with the same change (a non-baseline preset only)."""
+    return (_against(model, unchanged.get(model["preset"]) if model["track_arm"] else None, per_video),
+            _against(model, baseline.get(model["track_arm"]) if model["preset"] != "baseline" else None, per_video))
+
+
+def _against(model: dict, reference: dict | None, per_video: str) -> str:
     """The model's mean pixel error minus its reference's, paired over the held-out videos, and its verdict;
     then the same per camera. ``per_video``: the per-video means compared (all or moving point-steps)."""
     if reference is None:

@@ -221,20 +221,15 @@ class TrackErrorTally:
             total.episodes += tally.episodes
         return total
 
-    def per_episode_mean(self, moving_only: bool = False) -> dict[int, float]:
-        """Mean pixel error over each video's scored point-steps (``moving_only``: its moving ones): the unit
-        two models are compared on (the same windows and query points of the same held-out video)."""
+    def per_episode_mean(self, errors: list[np.ndarray] | None = None) -> dict[int, float]:
+        """Mean pixel error over each video's scored point-steps: the unit two models are compared on (the same
+        windows and query points of the same held-out video). ``errors``: a subset of each window's errors
+        (default: all of them); videos with none are left out."""
         grouped: dict[int, list[np.ndarray]] = {}
-        for episode, errors in zip(self.episodes, self._errors(moving_only), strict=True):
-            grouped.setdefault(episode, []).append(errors)
-        means = {episode: float(np.concatenate(parts).mean()) if sum(map(len, parts)) else float("nan")
-                 for episode, parts in sorted(grouped.items())}  # fmt: skip
-        return {episode: mean for episode, mean in means.items() if np.isfinite(mean)}
-
-    def _errors(self, moving_only: bool) -> list[np.ndarray]:
-        if not moving_only:
-            return self.errors
-        return [errors[motion > MOVING_MIN_PX] for errors, motion in zip(self.errors, self.zero_motion, strict=True)]
+        for episode, window in zip(self.episodes, self.errors if errors is None else errors, strict=True):
+            grouped.setdefault(episode, []).append(window)
+        return {episode: float(np.concatenate(parts).mean())
+                for episode, parts in sorted(grouped.items()) if sum(map(len, parts))}  # fmt: skip
 
     def summary(self) -> dict:
         """``median_px``/``p90_px``/``mean_px``, ``zero_motion_*`` the same for zero motion, ``per_step_median_px``
@@ -243,8 +238,9 @@ class TrackErrorTally:
         ``per_episode_moving_mean_px`` the same over the moving point-steps (truth over ``MOVING_MIN_PX`` from
         the query)."""
         n_errors = int(sum(map(len, self.errors)))
-        moving = self._errors(moving_only=True)
-        moving_truth = [motion[motion > MOVING_MIN_PX] for motion in self.zero_motion]
+        masks = [motion > MOVING_MIN_PX for motion in self.zero_motion]
+        moving = [errors[mask] for errors, mask in zip(self.errors, masks, strict=True)]
+        moving_truth = [motion[mask] for motion, mask in zip(self.zero_motion, masks, strict=True)]
         return {
             "n_windows": self.n_windows,
             "n_errors": n_errors,
@@ -257,7 +253,7 @@ class TrackErrorTally:
             "moving_fraction": sum(map(len, moving)) / n_errors if n_errors else float("nan"),
             **_percentiles(moving, "moving_"),
             **_percentiles(moving_truth, "moving_zero_motion_"),
-            "per_episode_moving_mean_px": self.per_episode_mean(moving_only=True),
+            "per_episode_moving_mean_px": self.per_episode_mean(moving),
         }
 
 
