@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -58,7 +59,8 @@ class Profile:
     labels the action-free videos: ``lk`` (works on real video) or ``sim`` (the simulator's exact tracks, the
     upper-bound reference); labels of another tracker than ``lk`` sit in their own folder. ``policies_from``
     names a profile with the same training settings whose stage-2 runs this one evaluates instead of training
-    its own (``cpu_paired`` evaluates the final checkpoints of the ``cpu_curves`` runs)."""
+    its own (``cpu_paired`` evaluates the final checkpoints of the ``cpu_curves`` runs). ``eval_policy_flags``
+    change how a trained policy runs in evaluation (e.g. ``--policy.track_update_every``), not its training."""
 
     name: str
     n_demos: int
@@ -83,6 +85,7 @@ class Profile:
     track_arm: str = ""
     tracker: str = "lk"
     policies_from: str | None = None
+    eval_policy_flags: tuple[str, ...] = ()
 
     def __post_init__(self):
         if self.stage1_from and self.tracker != "lk" and not self.track_arm:
@@ -172,6 +175,9 @@ PROFILES = {
     ),
     "cpu_paired": CPU,
     "cpu_curves": CURVES,
+    # cpu_paired's final evaluation of the same policies with the trajectory model on every 4th step
+    "cpu_paired_track_every4": replace(CPU, name="cpu_paired_track_every4", stage1_from="cpu_paired",
+                                       eval_policy_flags=_flags("", track_update_every=4)),
     # Study arms on the learning-curve harness, each one change to cpu_curves (same data and trajectory models):
     # ACT's action chunking with temporal ensembling (10-step chunks, a prediction every step).
     "cpu_curves_chunks": replace(CURVES, name="cpu_curves_chunks", policy_flags=(
@@ -180,6 +186,10 @@ PROFILES = {
     # once per chunk, a twentieth of the evaluation's trajectory-model calls.
     "cpu_curves_open_chunks": replace(CURVES, name="cpu_curves_open_chunks", policy_flags=(
         *CURVES.policy_flags, *_flags("", chunk_size=20, n_action_steps=20))),
+    # The cpu_curves policies run with the trajectory model on every 4th step only (the steps between reuse its
+    # prediction, advanced): a quarter of the evaluation's trajectory-model calls, the same trained policies.
+    "cpu_curves_track_every4": replace(CURVES, name="cpu_curves_track_every4", policies_from="cpu_curves",
+                                       eval_policy_flags=_flags("", track_update_every=4)),
     # Stage-1 arms, judged by held-out track error (``--track_models_only``), each one change to cpu_paired's stage 1:
     # a 10x learning rate with a 10% warm-up, decayed over the run (ATM's 1e-4 is tuned for ~100 epochs; the 400
     # steps are under one epoch of the videos) ...
@@ -277,6 +287,9 @@ class Grid:
     cells: Path
     log: Callable[[str], None] = field(default=print)
     threads: int | None = None  # torch threads of each CLI run (OMP_NUM_THREADS); None: PyTorch's default
+    # tasks of a cell (or curve point) evaluated side by side, each by its own lerobot-eval: an evaluation with
+    # --threads 1 keeps one core busy, so on 2 otherwise idle cores 2 workers halve a cell's evaluation time
+    eval_workers: int = 1
 
     def cell_path(self, suite: str, profile: str, variant: str, seed: int) -> Path:
         return self.cells / f"{suite}__{profile}__{variant}__seed{seed}.json"
@@ -296,8 +309,9 @@ class Grid:
         track_error = self.track_error(suite, profile, variant.track_preset, track_dir) if track_dir else None
         cell_dir = self.cell_dir(suite, profile, variant, seed)
         episodes = profile.eval_episodes if profile.name == "toy" else max(profile.eval_episodes, suite.min_eval_episodes)
-        per_episode = {t: self.evaluate(policy_dir, suite, t, profile, EVAL_SEED_START, episodes, cell_dir / "eval" / t)
-                       for t in tasks}  # fmt: skip
+        eval_started = time.perf_counter()
+        per_episode = self.evaluate_tasks(policy_dir, suite, tasks, profile, EVAL_SEED_START, episodes, cell_dir / "eval")
+        eval_seconds = time.perf_counter() - eval_started
         per_task = {t: 100 * float(np.mean(result["success"])) for t, result in per_episode.items()}
         cell = {
             "suite": suite.name, "profile": asdict(profile), "variant": variant.name, "seed": seed,
@@ -307,7 +321,7 @@ class Grid:
             "eval_episodes_per_task": episodes, "eval_seeds": {"start": EVAL_SEED_START, "count": episodes},
             "per_task_success": per_task, "success": float(np.mean(list(per_task.values()))),
             "per_episode": per_episode,
-            "train_seconds": seconds,
+            "train_seconds": seconds, "eval_seconds": eval_seconds, "eval_workers": self.eval_workers,
             "cell_seconds": time.perf_counter() - started, "routing": routing, "track_error": track_error,
             "machine": machine(), "command": " ".join(sys.argv),
         }  # fmt: skip
@@ -363,9 +377,8 @@ class Grid:
             if not path.is_file():
                 checkpoint = policy_dir.parents[1] / f"{step:06d}" / "pretrained_model"
                 out = self.cell_dir(suite, profile, variant, seed) / "validation" / f"step{step:06d}"
-                per_episode = {t: self.evaluate(checkpoint, suite, t, profile, VALIDATION_SEED_START,
-                                                profile.validation_episodes, out / t)
-                               for t in profile.tasks_of(suite)}  # fmt: skip
+                per_episode = self.evaluate_tasks(checkpoint, suite, profile.tasks_of(suite), profile,
+                                                  VALIDATION_SEED_START, profile.validation_episodes, out)
                 per_task = {t: 100 * float(np.mean(r["success"])) for t, r in per_episode.items()}
                 point = {
                     "suite": suite.name, "profile": profile.name, "variant": variant.name, "seed": seed,
@@ -511,6 +524,13 @@ class Grid:
         timing.write_text(json.dumps({"seconds": seconds, "resumed": earlier > 0}))
         return checkpoint, seconds
 
+    def evaluate_tasks(self, policy_dir: Path, suite: Suite, tasks, profile: Profile, seed_start: int, episodes: int,
+                       out: Path) -> dict[str, dict[str, list]]:  # fmt: skip
+        """:meth:`evaluate` of each task (into ``out / task``), ``eval_workers`` at a time; in task order."""
+        with ThreadPoolExecutor(self.eval_workers) as pool:
+            results = pool.map(lambda t: self.evaluate(policy_dir, suite, t, profile, seed_start, episodes, out / t), tasks)
+            return dict(zip(tasks, results, strict=True))
+
     def evaluate(self, policy_dir: Path, suite: Suite, task: str, profile: Profile, seed_start: int, episodes: int,
                  out: Path) -> dict[str, list]:  # fmt: skip
         """Per episode of ``task`` on env seeds ``seed_start, seed_start + 1, ...``: success (0/1), steps to
@@ -521,7 +541,7 @@ class Grid:
             cmd = [sys.executable, str(REPO / "bench" / "eval_episodes.py"), f"--policy.path={policy_dir}",
                    f"--output_dir={out}", f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch}",
                    f"--seed={seed_start}", f"--eval.use_async_envs={str(profile.eval_async_envs).lower()}",
-                   *suite.env_flags(task, profile)]  # fmt: skip
+                   *profile.eval_policy_flags, *suite.env_flags(task, profile)]  # fmt: skip
             if out.exists():  # an interrupted eval leaves a folder LeRobot would not overwrite
                 for stale in sorted(out.rglob("*"), reverse=True):
                     stale.unlink() if stale.is_file() else stale.rmdir()

@@ -308,12 +308,14 @@ def _against(model: dict, reference: dict | None, per_video: str) -> str:
 
 
 def _arm_change(arm: str, reference: str) -> str:
-    """The policy flags an arm's profile sets beyond its reference's (what the arm changes)."""
+    """The policy flags (training or evaluation) an arm's profile sets beyond its reference's: what it changes."""
     from bench.grid import PROFILES, added_flags
 
     if arm not in PROFILES:
         return f"`{arm}`"
-    extra = added_flags(PROFILES[arm].policy_flags, PROFILES[reference].policy_flags)
+    extra = added_flags(PROFILES[arm].policy_flags, PROFILES[reference].policy_flags) + [
+        f"{flag} (evaluation only)" for flag in added_flags(PROFILES[arm].eval_policy_flags,
+                                                            PROFILES[reference].eval_policy_flags)]  # fmt: skip
     return f"`{arm}`: " + ", ".join(f"`{flag}`" for flag in extra)
 
 

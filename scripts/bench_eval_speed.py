@@ -4,15 +4,19 @@
 For each ``--n_action_steps`` A, trains a cpu-profile-sized ``mate`` policy predicting A-step chunks
 (``chunk_size`` = ``n_action_steps`` = A) for 2 steps on 1 demo (an untrained policy rarely succeeds, so every
 episode runs the full ``episode_length``: the slowest case), then evaluates it with the grid's evaluation at
-each ``--batch_sizes`` (``--eval.batch_size``) and ``--async_envs`` (``--eval.use_async_envs``) setting. Also
+each ``--batch_sizes`` (``--eval.batch_size``) and ``--async_envs`` (``--eval.use_async_envs``) setting, and with
+the trajectory model run on every k-th step for each ``--track_update_every`` k. Also
 times the two cameras' renders with and without MuJoCo's reflections in the same process, as the env renders
 them (``MWSuiteEnv`` turns reflections off):
 
     python scripts/bench_eval_speed.py --episodes 10 --batch_sizes 1 10 --async_envs false true \\
         --n_action_steps 1 5 --out benchmarks/eval_speed.json
+    python scripts/bench_eval_speed.py --episodes 10 --batch_sizes 10 --track_update_every 1 4 8 \
+        --out benchmarks/eval_speed_track_every.json
 """
 
 import argparse
+import itertools
 import json
 import os
 import shutil
@@ -60,6 +64,8 @@ def main() -> None:
     parser.add_argument("--batch_sizes", type=int, nargs="+", default=[1, 10])
     parser.add_argument("--async_envs", nargs="+", default=["false"], choices=["false", "true"])
     parser.add_argument("--n_action_steps", type=int, nargs="+", default=[1])
+    parser.add_argument("--track_update_every", type=int, nargs="+", default=[1],
+                        help="run the trajectory model on every k-th step (--policy.track_update_every)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads of each run (OMP_NUM_THREADS)")
     parser.add_argument("--work", type=Path, default=REPO / "outputs" / "eval_speed")
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "eval_speed.json")
@@ -81,21 +87,22 @@ def main() -> None:
             policy_flags=(*base.policy_flags, f"--policy.chunk_size={actions}", f"--policy.n_action_steps={actions}"),
         )  # fmt: skip
         policy_dir, _, _, _ = grid.train_policy(suite, profile, VARIANTS["mate"], seed=0)
-        for batch in args.batch_sizes:
-            for async_envs in args.async_envs:
-                out = args.work / "eval" / f"a{actions}_batch{batch}_async{async_envs}"
-                shutil.rmtree(out, ignore_errors=True)  # an earlier run's result would be read, not timed
-                started = time.perf_counter()
-                result = grid.evaluate(policy_dir, suite, args.task,
-                                       replace(profile, eval_batch_size=batch, eval_async_envs=async_envs == "true"),
-                                       EVAL_SEED_START, args.episodes, out)  # fmt: skip
-                seconds = time.perf_counter() - started
-                rate = args.episodes / seconds
-                rows.append({"n_action_steps": actions, "batch_size": batch, "async_envs": async_envs == "true",
-                             "episodes": args.episodes, "seconds": seconds, "episodes_per_second": rate,
-                             "cell_minutes": CELL_EPISODES / rate / 60, "successes": sum(result["success"])})  # fmt: skip
-                print(f"n_action_steps {actions}, batch {batch}, async {async_envs}: {args.episodes} episodes in "
-                      f"{seconds:.1f} s = {rate:.3f} episodes/s, a 5 x 50 cell in {CELL_EPISODES / rate / 60:.1f} min")  # fmt: skip
+        for every, batch, async_envs in itertools.product(args.track_update_every, args.batch_sizes, args.async_envs):
+            out = args.work / "eval" / f"a{actions}_every{every}_batch{batch}_async{async_envs}"
+            shutil.rmtree(out, ignore_errors=True)  # an earlier run's result would be read, not timed
+            started = time.perf_counter()
+            setting = replace(profile, eval_batch_size=batch, eval_async_envs=async_envs == "true",
+                              eval_policy_flags=(f"--policy.track_update_every={every}",))
+            result = grid.evaluate(policy_dir, suite, args.task, setting, EVAL_SEED_START, args.episodes, out)
+            seconds = time.perf_counter() - started
+            rate = args.episodes / seconds
+            rows.append({"n_action_steps": actions, "track_update_every": every, "batch_size": batch,
+                         "async_envs": async_envs == "true", "episodes": args.episodes, "seconds": seconds,
+                         "episodes_per_second": rate, "cell_minutes": CELL_EPISODES / rate / 60,
+                         "successes": sum(result["success"])})  # fmt: skip
+            print(f"n_action_steps {actions}, track_update_every {every}, batch {batch}, async {async_envs}: "
+                  f"{args.episodes} episodes in {seconds:.1f} s = {rate:.3f} episodes/s, a 5 x 50 cell in "
+                  f"{CELL_EPISODES / rate / 60:.1f} min")  # fmt: skip
     report = {"task": args.task, "episode_length": base.episode_length, "image_size": base.image_size,
               "threads": args.threads, "load_average_before": load_before, "load_average_after": os.getloadavg(),
               "machine": machine(), "renders_ms": renders, "rows": rows,

@@ -35,6 +35,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads per training/eval run; on 2 cores two grid processes with --threads 1 "
                              "finish more cells per hour than one with 2 threads (they share stages through locks)")
+    parser.add_argument("--eval_workers", type=int, default=1,
+                        help="tasks of a cell evaluated side by side (one lerobot-eval each); 2 on 2 idle cores")
     parser.add_argument("--curves", action="store_true",
                         help="learning curves (a profile with curve_steps) instead of cells")
     parser.add_argument("--track_models_only", action="store_true",
@@ -42,7 +44,7 @@ def main() -> None:
                              "and measure each one's track error on the held-out videos (one JSON per model under "
                              "<cells>/track_models; profiles cpu_track_* are stage-1 arms)")
     args = parser.parse_args()  # fmt: skip
-    grid = Grid(work=args.work, cells=args.cells, threads=args.threads)
+    grid = Grid(work=args.work, cells=args.cells, threads=args.threads, eval_workers=args.eval_workers)
     if args.track_models_only:
         for suite in args.suite:
             for variant in args.variants:

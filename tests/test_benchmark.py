@@ -64,10 +64,14 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     stamp = point_file.stat().st_mtime_ns
     assert grid.run_curve("metaworld", curve, "bc", seed=0) == points and point_file.stat().st_mtime_ns == stamp
 
-    # a profile that evaluates another's stage-2 runs (as cpu_paired does cpu_curves'): no training of its own
-    evaluator = replace(PROFILES["toy"], name="toy_eval", stage1_from="toy", policies_from="toy")
+    # a profile that evaluates another's stage-2 runs (as cpu_paired does cpu_curves'): no training of its own;
+    # its evaluation-only flags reach lerobot-eval (cpu_curves_track_every4's)
+    evaluator = replace(PROFILES["toy"], name="toy_eval", stage1_from="toy", policies_from="toy",
+                        eval_policy_flags=("--policy.track_update_every=2",))
+    messages.clear()
     evaluated = grid.run_cell("metaworld", evaluator, "mate", seed=0)
     assert evaluated["train_seconds"] == cell["train_seconds"] and evaluated["per_episode"]["reach-v3"]["success"]
+    assert any("eval_episodes.py" in m and "--policy.track_update_every=2" in m for m in messages)
     assert not (tmp_path / "work" / "metaworld_toy_eval" / "cells" / "mate_seed0" / "train").exists()
 
     # a stage-1 arm (simulator labels, another learning rate): its trajectory model trained beside the preset's
@@ -121,6 +125,25 @@ def test_grids_side_by_side_record_a_suite_once(tmp_path):
     with ThreadPoolExecutor(2) as pool:
         paths = list(pool.map(lambda grid: grid.datasets(suite, PROFILES["toy"]), grids))
     assert recorded == ["toy"] and paths[0] == paths[1]
+
+
+def test_eval_workers_evaluate_a_cells_tasks_side_by_side_and_keep_their_order(tmp_path):
+    """With eval_workers=2 two tasks' evaluations run at once (each is its own lerobot-eval process); the
+    results come back keyed by task in the suite's order, whichever finishes first."""
+    running, at_once = [], []
+
+    class TimedGrid(Grid):
+        def evaluate(self, policy_dir, suite, task, profile, seed_start, episodes, out):
+            running.append(task)
+            time.sleep(0.3 if task == "first" else 0.1)
+            at_once.append(len(running))
+            running.remove(task)
+            return {"success": [task == "first"], "out": str(out)}
+
+    grid = TimedGrid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None, eval_workers=2)
+    results = grid.evaluate_tasks(Path("policy"), None, ("first", "second"), PROFILES["toy"], 0, 1, tmp_path / "eval")
+    assert list(results) == ["first", "second"] and results["first"]["success"] == [True]
+    assert results["second"]["out"] == str(tmp_path / "eval" / "second") and max(at_once) == 2
 
 
 def test_profiles_share_stage1_and_stage2_runs_only_when_they_train_alike(tmp_path):

@@ -285,6 +285,30 @@ def test_action_chunks_encode_only_the_steps_a_prediction_reads(tmp_path, n_imag
     assert lazy.last_predicted_tracks.shape == (1, 1, 16, 8, 2) and calls[3:] == [1]  # drawn tracks: encoded on demand
 
 
+def test_track_update_every_reuses_the_latest_prediction_advanced_by_its_age(tmp_path):
+    """With track_update_every=3 the trajectory model runs at steps 0, 3, 6; at steps 1 and 2 the policy
+    sees step 0's tracks advanced by 1 and 2 steps (the last one repeated), and a reset predicts anew."""
+    track_dir = save_track_model(tmp_path / "track")
+    reusing = make_policy(track_dir, track_update_every=3, n_obs_steps=1).eval()
+    calls = []
+    predict_grid = reusing.track_model.predict_grid
+    reusing.track_model.predict_grid = lambda images, text: calls.append(len(images)) or predict_grid(images, text)
+    seen = []
+    for step in range(7):
+        reusing.select_action(observation(reusing, seed=step))
+        seen.append(reusing.last_predicted_tracks)
+    assert calls == [1, 1, 1]
+    predicted = seen[0]  # (1, V, T, N, 2)
+    torch.testing.assert_close(seen[1], torch.cat([predicted[:, :, 1:], predicted[:, :, -1:]], dim=2))
+    torch.testing.assert_close(seen[2], torch.cat([predicted[:, :, 2:], predicted[:, :, -1:].expand(-1, -1, 2, -1, -1)], dim=2))
+    assert not torch.allclose(seen[3], seen[2])  # predicted afresh from step 3's frame
+    reusing.reset()
+    reusing.select_action(observation(reusing, seed=10))
+    assert len(calls) == 4
+    with pytest.raises(ValueError, match="track_update_every"):
+        MATEConfig(track_update_every=0)
+
+
 def test_temporal_ensembling_averages_the_overlapping_chunks_oldest_weighted_most(tmp_path):
     """ACT's rule: at step t the action is the mean of what the chunks of steps t-2..t predicted for t, the
     i-th oldest weighted exp(-coeff * i); an episode's first step is its first chunk's first action."""

@@ -70,6 +70,11 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             step and the executed action averages what each of the last ``chunk_size`` chunks predicted for
             this step, the i-th oldest weighted exp(-coeff * i) (ACT: 0.01; a larger value favours older
             predictions, a negative one newer). Needs ``n_action_steps=1``; None executes the chunks as they are.
+        track_update_every: at inference, the trajectory model runs on every k-th step; the steps between
+            reuse its latest prediction advanced by the steps since (its first j steps dropped, its last
+            repeated), as the robot has moved along it. The trajectory model is most of a guided policy's
+            per-step cost on a CPU, so k = 4 makes evaluation several times faster (success against k:
+            ``benchmarks/MEASUREMENTS.md``). 1 (ATM): every step. Training is unaffected.
         image_size: frames are resized to this square size by the pre-processor.
         patch_size: image patch size of the per-camera patch encoder.
         stem_channels: channels of the patch encoder's 7x7 convolution stem (ATM: 64; a multiple of 8). Its
@@ -100,6 +105,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     chunk_size: int = 1
     n_action_steps: int = 1
     temporal_ensemble_coeff: float | None = None
+    track_update_every: int = 1
 
     image_size: int = 128
     patch_size: int = 16
@@ -150,6 +156,8 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
                 f"`temporal_ensemble_coeff` queries the policy every step, so `n_action_steps` must be 1 "
                 f"(got {self.n_action_steps})."
             )
+        if self.track_update_every < 1:
+            raise ValueError(f"`track_update_every` must be >= 1 (1: every step), got {self.track_update_every}.")
         if self.n_obs_steps < 1:
             raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")
         if self.stem_channels < 8 or self.stem_channels % 8:

@@ -89,6 +89,8 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         self._history: deque[ObservedStep] = deque(maxlen=self.config.n_obs_steps)
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
         self._recent_chunks: deque[Tensor] = deque(maxlen=self.config.chunk_size)  # temporal ensembling's
+        self._predicted_tracks: Tensor | None = None  # the trajectory model's latest prediction ...
+        self._tracks_age = 0  # ... and how many steps ago it was made (track_update_every)
 
     # ----- inference -------------------------------------------------------------------------------
     # inference_mode rather than no_grad: the tensors made inside skip autograd's version and view tracking.
@@ -167,11 +169,27 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
             return
         images = torch.cat([step.images for step in pending])
         text = torch.cat([step.text for step in pending]) if pending[0].text is not None else None
-        tracks = self.track_model.predict_grid(images, text) if self.track_model is not None else None
-        spatial = self.model.encode_steps(images, text, tracks)  # (n * B, d_t)
         n = len(pending)
+        tracks = None
+        if self.track_model is not None:
+            every = 1 if self.training else self.config.track_update_every
+            tracks = self.track_model.predict_grid(images, text) if every == 1 else torch.cat(
+                [self._updated_tracks(step.images, step.text, every) for step in pending])
+        spatial = self.model.encode_steps(images, text, tracks)  # (n * B, d_t)
         for step, step_spatial, step_tracks in zip(pending, spatial.chunk(n), tracks.chunk(n) if tracks is not None else [None] * n):
             step.spatial, step.tracks = step_spatial, step_tracks
+
+    def _updated_tracks(self, images: Tensor, text: Tensor | None, every: int) -> Tensor:
+        """(B, V, T, N, 2) tracks of the next step of the episode: predicted on every ``every``-th step, else
+        the latest prediction advanced by its age (the robot has moved along it since)."""
+        if self._predicted_tracks is None or self._tracks_age + 1 >= every:
+            self._predicted_tracks, self._tracks_age = self.track_model.predict_grid(images, text), 0
+            return self._predicted_tracks
+        self._tracks_age += 1
+        shift = min(self._tracks_age, self._predicted_tracks.shape[2] - 1)
+        ahead = self._predicted_tracks[:, :, shift:]
+        last = self._predicted_tracks[:, :, -1:].expand(-1, -1, shift, -1, -1)
+        return torch.cat([ahead, last], dim=2)
 
     def _decode_history(self) -> Tensor:
         # Pad a short history by repeating its oldest step, as the dataset pads episode starts.
