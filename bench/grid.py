@@ -60,7 +60,8 @@ class Profile:
     upper-bound reference); labels of another tracker than ``lk`` sit in their own folder. ``policies_from``
     names a profile with the same training settings whose stage-2 runs this one evaluates instead of training
     its own (``cpu_paired`` evaluates the final checkpoints of the ``cpu_curves`` runs). ``eval_policy_flags``
-    change how a trained policy runs in evaluation (e.g. ``--policy.track_update_every``), not its training."""
+    change how a trained ``mate`` policy runs in evaluation (e.g. ``--policy.track_update_every``), not its
+    training; LeRobot's ACT and Diffusion, which lack those fields, are evaluated without them."""
 
     name: str
     n_demos: int
@@ -186,10 +187,11 @@ PROFILES = {
     # once per chunk, a twentieth of the evaluation's trajectory-model calls.
     "cpu_curves_open_chunks": replace(CURVES, name="cpu_curves_open_chunks", policy_flags=(
         *CURVES.policy_flags, *_flags("", chunk_size=20, n_action_steps=20))),
-    # The cpu_curves policies run with the trajectory model on every 4th step only (the steps between reuse its
-    # prediction, advanced): a quarter of the evaluation's trajectory-model calls, the same trained policies.
-    "cpu_curves_track_every4": replace(CURVES, name="cpu_curves_track_every4", policies_from="cpu_curves",
-                                       eval_policy_flags=_flags("", track_update_every=4)),
+    # The cpu_curves policies run with the trajectory model on every k-th step only (the steps between reuse its
+    # prediction, advanced): 1/k of the evaluation's trajectory-model calls, the same trained policies. k = 150 (the
+    # episode length) is a probe, not a setting: the first frame's tracks only, so how much the policy reads fresh ones.
+    **{f"cpu_curves_track_every{k}": replace(CURVES, name=f"cpu_curves_track_every{k}", policies_from="cpu_curves",
+                                             eval_policy_flags=_flags("", track_update_every=k)) for k in (4, 8, 150)},
     # Stage-1 arms, judged by held-out track error (``--track_models_only``), each one change to cpu_paired's stage 1:
     # a 10x learning rate with a 10% warm-up, decayed over the run (ATM's 1e-4 is tuned for ~100 epochs; the 400
     # steps are under one epoch of the videos) ...
@@ -541,7 +543,7 @@ class Grid:
             cmd = [sys.executable, str(REPO / "bench" / "eval_episodes.py"), f"--policy.path={policy_dir}",
                    f"--output_dir={out}", f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch}",
                    f"--seed={seed_start}", f"--eval.use_async_envs={str(profile.eval_async_envs).lower()}",
-                   *profile.eval_policy_flags, *suite.env_flags(task, profile)]  # fmt: skip
+                   *evaluation_flags(policy_dir, profile), *suite.env_flags(task, profile)]  # fmt: skip
             if out.exists():  # an interrupted eval leaves a folder LeRobot would not overwrite
                 for stale in sorted(out.rglob("*"), reverse=True):
                     stale.unlink() if stale.is_file() else stale.rmdir()
@@ -593,6 +595,12 @@ def _exclusive(folder: Path):
             yield
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def evaluation_flags(policy_dir: Path, profile: Profile) -> tuple[str, ...]:
+    """The profile's evaluation-only flags where the checkpoint is a ``mate`` policy (they name its fields)."""
+    policy_type = json.loads((Path(policy_dir) / "config.json").read_text()).get("type")
+    return profile.eval_policy_flags if policy_type == "mate" else ()
 
 
 def _preset_moe(preset: str | None) -> dict | None:

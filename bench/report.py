@@ -307,6 +307,11 @@ def _against(model: dict, reference: dict | None, per_video: str) -> str:
     return "; ".join(parts)
 
 
+def _profile_summary(profile: dict) -> dict:
+    """A cell's profile without its long training-flag lists; evaluation-only flags kept where set."""
+    return {k: v for k, v in profile.items() if not k.endswith("flags") or (k == "eval_policy_flags" and v)}
+
+
 def _arm_change(arm: str, reference: str) -> str:
     """The policy flags (training or evaluation) an arm's profile sets beyond its reference's: what it changes."""
     from bench.grid import PROFILES, added_flags
@@ -556,7 +561,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
         example = chosen[0]
         episodes = example["eval_episodes_per_task"]
         out += [f"## {suite}, profile `{profile}` ({label})", "",
-                f"Profile: {json.dumps({k: v for k, v in example['profile'].items() if not k.endswith('flags')})}", "",
+                f"Profile: {json.dumps(_profile_summary(example['profile']))}", "",
                 f"Each seed's per-task rate is over {episodes} episodes: one episode moves it by {100 / episodes:g} points.", ""]  # fmt: skip
         if suite == "pingpong":
             rates = {v: _average(chosen, v) for v in dict.fromkeys(TABLE1_ROWS + TABLE2_ROWS)}

@@ -14,11 +14,14 @@ are expanded into that many successes and failures per task and their episodes a
 claimed side of 0, "reversed" when it lies on the other side, "not resolved" when it contains 0.
 
     python -m bench.stats --cells benchmarks/cells   # the power note of RESULTS.md
+    python -m bench.stats --compare A.json B.json    # two cells (or curve points) paired: A - B, its interval
 """
 
 import argparse
+import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -131,6 +134,20 @@ def compare(x_a: np.ndarray, x_b: np.ndarray, op: str, paired: bool, rng: np.ran
     return Comparison(difference, verdict(difference.low, difference.high, op), x_a.shape[0], x_a.shape[2], paired)
 
 
+def compare_cells(a: dict, b: dict) -> Comparison:
+    """The paired difference a - b of two cells' (or curve points') task averages, e.g. one policy under two
+    evaluation settings; both must hold per-episode results of the same tasks on the same env seeds."""
+    tasks = sorted(a.get("per_episode") or {})
+    if not tasks or tasks != sorted(b.get("per_episode") or {}):
+        raise ValueError(f"the two cells must both have per_episode results of the same tasks, got {tasks} and "
+                         f"{sorted(b.get('per_episode') or {})}")  # fmt: skip
+    differ = [t for t in tasks if a["per_episode"][t]["seeds"] != b["per_episode"][t]["seeds"]]
+    if differ:
+        raise ValueError(f"the two cells were evaluated on different env seeds for {differ}: they cannot be paired")
+    x_a, x_b = (np.asarray([[c["per_episode"][t]["success"] for t in tasks]], dtype=float) for c in (a, b))
+    return compare(x_a, x_b, ">", paired=True)
+
+
 # Power: how many seeds x episodes resolve a gap
 
 
@@ -194,7 +211,18 @@ def main() -> None:
     parser.add_argument("--cells", default="benchmarks/cells")
     parser.add_argument("--suite", default="metaworld")
     parser.add_argument("--tasks", type=int, default=5)
+    parser.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"),
+                        help="two cell (or curve-point) JSONs of the same tasks and env seeds: the paired A - B")
     args = parser.parse_args()
+    if args.compare:
+        a, b = (json.loads(path.read_text()) for path in args.compare)
+        result = compare_cells(a, b)
+        same = sum(x == y for t in a["per_episode"]
+                   for x, y in zip(a["per_episode"][t]["success"], b["per_episode"][t]["success"]))  # fmt: skip
+        print(f"A {a['success']:.1f}, B {b['success']:.1f}: A - B = {result.difference} points ({result.episodes} "
+              f"episodes per task, paired), {'not resolved' if result.verdict == 'not resolved' else 'resolved'}; "
+              f"{same} episodes end alike")  # fmt: skip
+        return
     spread = spread_from_cells([c for c in load_cells(args.cells) if c["suite"] == args.suite])
     print(f"seed sd {100 * spread.seed_sd:.1f} points, episode p(1-p) {spread.episode_var:.3f}, "
           f"pooled over {spread.groups} variant groups")  # fmt: skip

@@ -14,7 +14,7 @@ import pytest
 import torch
 from test_mate_track import tiny_config
 
-from bench.grid import EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, Grid, Suite, _suites
+from bench.grid import EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, Grid, Suite, _suites, evaluation_flags
 from bench.report import load_cells, load_track_models, render_report
 from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from lerobot_mate.moe import MoEConfig
@@ -144,6 +144,16 @@ def test_eval_workers_evaluate_a_cells_tasks_side_by_side_and_keep_their_order(t
     results = grid.evaluate_tasks(Path("policy"), None, ("first", "second"), PROFILES["toy"], 0, 1, tmp_path / "eval")
     assert list(results) == ["first", "second"] and results["first"]["success"] == [True]
     assert results["second"]["out"] == str(tmp_path / "eval" / "second") and max(at_once) == 2
+
+
+def test_evaluation_only_flags_go_to_mate_checkpoints_not_to_act_or_diffusion(tmp_path):
+    """cpu_paired_track_every4 may evaluate every row: ACT and Diffusion have no track_update_every field, so
+    lerobot-eval would refuse the flag; they are evaluated as they are."""
+    profile = PROFILES["cpu_paired_track_every4"]
+    for policy_type, expected in (("mate", ("--policy.track_update_every=4",)), ("act", ()), ("diffusion", ())):
+        (tmp_path / policy_type).mkdir()
+        (tmp_path / policy_type / "config.json").write_text(json.dumps({"type": policy_type}))
+        assert evaluation_flags(tmp_path / policy_type, profile) == expected
 
 
 def test_profiles_share_stage1_and_stage2_runs_only_when_they_train_alike(tmp_path):

@@ -90,6 +90,24 @@ def paired_cell(variant: str, seed: int, success: np.ndarray) -> dict:
             "routing": {}, "machine": {}, "command": "grid"}  # fmt: skip
 
 
+def test_two_cells_compare_paired_on_their_episodes_and_unpairable_ones_are_refused(tmp_path):
+    """One policy under two settings: 3 of 50 more successes per task is +6 points, and an identical cell 0 with a
+    zero-width interval; cells on other env seeds cannot be paired."""
+    base = np.zeros((2, 50), dtype=bool)
+    base[:, :25] = True
+    better = base.copy()
+    better[:, 25:28] = True
+    a, b = paired_cell("mate", 0, better), paired_cell("mate", 0, base)
+    result = stats.compare_cells(a, b)
+    assert result.difference.mean == pytest.approx(6.0) and result.verdict == "holds" and result.paired
+    same = stats.compare_cells(b, paired_cell("mate", 0, base))
+    assert (same.difference.mean, same.difference.low, same.difference.high) == (0.0, 0.0, 0.0)
+    elsewhere = paired_cell("mate", 0, base)
+    elsewhere["per_episode"][TASKS[0]]["seeds"] = list(range(5000, 5050))
+    with pytest.raises(ValueError, match="different env seeds"):
+        stats.compare_cells(a, elsewhere)
+
+
 def test_report_prints_paired_verdicts_with_intervals_from_per_episode_cells():
     easy = np.zeros((2, 50), dtype=bool)
     easy[:, :30] = True

@@ -73,8 +73,8 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
         track_update_every: at inference, the trajectory model runs on every k-th step; the steps between
             reuse its latest prediction advanced by the steps since (its first j steps dropped, its last
             repeated), as the robot has moved along it. The trajectory model is most of a guided policy's
-            per-step cost on a CPU, so k = 4 makes evaluation several times faster (success against k:
-            ``benchmarks/MEASUREMENTS.md``). 1 (ATM): every step. Training is unaffected.
+            per-step cost on a CPU: k = 4 cut a MetaWorld evaluation by a quarter with the same success
+            (``benchmarks/MEASUREMENTS.md``). 1 (ATM): every step. Training is unaffected.
         image_size: frames are resized to this square size by the pre-processor.
         patch_size: image patch size of the per-camera patch encoder.
         stem_channels: channels of the patch encoder's 7x7 convolution stem (ATM: 64; a multiple of 8). Its
