@@ -290,7 +290,7 @@ class Grid:
     log: Callable[[str], None] = field(default=print)
     threads: int | None = None  # torch threads of each CLI run (OMP_NUM_THREADS); None: PyTorch's default
     # tasks of a cell (or curve point) evaluated side by side, each by its own lerobot-eval: an evaluation with
-    # --threads 1 keeps one core busy, so on 2 otherwise idle cores 2 workers halve a cell's evaluation time
+    # --threads 1 keeps about one core busy, so 3 workers keep 2 idle cores busy through a cell's 5 tasks
     eval_workers: int = 1
 
     def cell_path(self, suite: str, profile: str, variant: str, seed: int) -> Path:

@@ -11,7 +11,7 @@ them (``MWSuiteEnv`` turns reflections off):
 
     python scripts/bench_eval_speed.py --episodes 10 --batch_sizes 1 10 --async_envs false true \\
         --n_action_steps 1 5 --out benchmarks/eval_speed.json
-    python scripts/bench_eval_speed.py --episodes 10 --batch_sizes 10 --track_update_every 1 4 8 \
+    python scripts/bench_eval_speed.py --episodes 10 --batch_sizes 10 --track_update_every 1 4 8 \\
         --out benchmarks/eval_speed_track_every.json
 """
 

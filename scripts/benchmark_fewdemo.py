@@ -36,7 +36,8 @@ def main() -> None:
                         help="torch threads per training/eval run; on 2 cores two grid processes with --threads 1 "
                              "finish more cells per hour than one with 2 threads (they share stages through locks)")
     parser.add_argument("--eval_workers", type=int, default=1,
-                        help="tasks of a cell evaluated side by side (one lerobot-eval each); 2 on 2 idle cores")
+                        help="tasks of a cell evaluated side by side (one lerobot-eval each); 3 on 2 idle cores "
+                             "(a guided cell in 8.4 min, benchmarks/MEASUREMENTS.md)")
     parser.add_argument("--curves", action="store_true",
                         help="learning curves (a profile with curve_steps) instead of cells")
     parser.add_argument("--track_models_only", action="store_true",

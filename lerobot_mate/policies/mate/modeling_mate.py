@@ -170,11 +170,13 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         images = torch.cat([step.images for step in pending])
         text = torch.cat([step.text for step in pending]) if pending[0].text is not None else None
         n = len(pending)
-        tracks = None
-        if self.track_model is not None:
-            every = 1 if self.training else self.config.track_update_every
-            tracks = self.track_model.predict_grid(images, text) if every == 1 else torch.cat(
-                [self._updated_tracks(step.images, step.text, every) for step in pending])
+        every = self.config.track_update_every
+        if self.track_model is None:
+            tracks = None
+        elif every == 1:  # all pending steps in one call
+            tracks = self.track_model.predict_grid(images, text)
+        else:
+            tracks = torch.cat([self._updated_tracks(step.images, step.text, every) for step in pending])
         spatial = self.model.encode_steps(images, text, tracks)  # (n * B, d_t)
         for step, step_spatial, step_tracks in zip(pending, spatial.chunk(n), tracks.chunk(n) if tracks is not None else [None] * n):
             step.spatial, step.tracks = step_spatial, step_tracks
