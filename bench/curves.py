@@ -45,45 +45,55 @@ def curves(points: list[dict]) -> dict[tuple[str, str, str, int], list[CurvePoin
 @dataclass(frozen=True)
 class StudyRow:
     """One study arm (a profile that changes one thing in the reference profile) against the reference run of
-    the same variant and seed, both at the arm's largest budget, paired on the validation episodes."""
+    the same variant and seed, paired on the validation episodes: at the arm's largest budget, or, for an arm
+    that runs longer than the reference (e.g. cheaper steps for the same minutes), the reference's largest."""
 
     suite: str
     variant: str
     seed: int
     arm: str
     policy_steps: int
+    reference: str  # the reference profile
     arm_point: CurvePoint
     reference_point: CurvePoint
     comparison: Comparison  # arm - reference, claim "arm > reference"
 
 
-def study_rows(points: list[dict], reference: str = "cpu_curves") -> list[StudyRow]:
-    """Every arm whose reference run (``reference`` profile, same suite, variant and seed) has its budget."""
+def study_rows(points: list[dict], reference: str = "cpu_curves",
+               references: dict[str, str] | None = None) -> list[StudyRow]:  # fmt: skip
+    """Every arm whose reference run (same suite, variant and seed) has its budget, or ends below it. The
+    reference profile is ``reference``, or the arm's own in ``references`` (e.g. the run an evaluation-only
+    arm evaluates)."""
     runs = curves(points)
     rows = []
     for (suite, profile, variant, seed), run in sorted(runs.items()):
-        base = {c.policy_steps: c for c in runs.get((suite, reference, variant, seed), [])}
-        if profile == reference or run[-1].policy_steps not in base:
+        against = (references or {}).get(profile, reference)
+        base = {c.policy_steps: c for c in runs.get((suite, against, variant, seed), [])}
+        arm = run[-1]
+        if profile in (reference, against) or not base or (arm.policy_steps not in base and arm.policy_steps < max(base)):
             continue
-        arm, ref = run[-1], base[run[-1].policy_steps]
+        ref = base.get(arm.policy_steps, base[max(base)])
         if arm.tasks != ref.tasks:
-            raise ValueError(f"{profile} and {reference} ({variant}, seed {seed}) were evaluated on different tasks")
+            raise ValueError(f"{profile} and {against} ({variant}, seed {seed}) were evaluated on different tasks")
         comparison = compare(arm.successes[None], ref.successes[None], ">", paired=True)
-        rows.append(StudyRow(suite, variant, seed, profile, arm.policy_steps, arm, ref, comparison))
+        rows.append(StudyRow(suite, variant, seed, profile, arm.policy_steps, against, arm, ref, comparison))
     return rows
 
 
 def plot_curves(points: list[dict], out: Path) -> Path:
     """One panel per suite: each run's validation success (95% band) against its stage-2 CPU-minutes, runs of
-    the study's profiles (e.g. ``cpu_curves_chunks``) beside those of ``cpu_curves``."""
+    the study's profiles (e.g. ``cpu_curves_chunks``) beside those of ``cpu_curves``. Evaluation-only arms
+    (``policies_from``: another setting of a run already drawn, at its minutes) are in the study table instead."""
+    from bench.grid import PROFILES
     from bench.routing_analysis import _pyplot
 
-    runs = curves(points)
+    evaluation_only = {name for name, profile in PROFILES.items() if profile.policies_from}
+    runs = {key: run for key, run in curves(points).items() if key[1] not in evaluation_only}
     suites = sorted({suite for suite, _, _, _ in runs})
     if not suites:
         raise ValueError("no learning-curve points to plot")
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(suites), figsize=(7 * len(suites), 4.5), squeeze=False)
+    fig, axes = plt.subplots(1, len(suites), figsize=(10 * len(suites), 4.5), squeeze=False)
     for ax, suite in zip(axes[0], suites, strict=True):
         chosen = {key: run for key, run in sorted(runs.items()) if key[0] == suite}
         for (_, profile, variant, seed), run in chosen.items():
@@ -98,7 +108,7 @@ def plot_curves(points: list[dict], out: Path) -> Path:
         ax.set_ylabel("success, task average (%)")
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper left", fontsize="small")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)

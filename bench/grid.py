@@ -149,6 +149,22 @@ def _stage1_arm(arm: str, **changes) -> Profile:
     return replace(CPU, name=f"cpu_track_{arm}", stage1_from="cpu_paired", track_arm=arm, policies_from=None, **changes)
 
 
+def _set_flags(flags: tuple[str, ...], **values) -> tuple[str, ...]:
+    """``flags`` with the ``--policy.<key>=`` flags of ``values`` replaced (or added): one setting per field."""
+    new = _flags("", **values)
+    keys = tuple(flag.split("=", 1)[0] + "=" for flag in new)
+    return (*(flag for flag in flags if not flag.startswith(keys)), *new)
+
+
+# Stage-1 arm: a 10x learning rate (1e-3) with a 10% warm-up, decayed over 1600 steps (3.6 epochs of the videos);
+# the best trajectory model on the held-out moving points (benchmarks/MEASUREMENTS.md).
+TRACK_LR1E3_STEPS1600 = _stage1_arm("lr1e3_steps1600", track_steps=1600, track_flags=(
+    *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=160, scheduler_decay_steps=1600)))
+# Stage 2 of cpu_curves on that trajectory model, evaluated at 1600 and 3200 steps
+CURVES_TRACK_LR1E3_STEPS1600 = replace(TRACK_LR1E3_STEPS1600, name="cpu_curves_track_lr1e3_steps1600",
+                                       curve_steps=(1600, 3200))
+
+
 PROFILES = {
     "toy": Profile(
         name="toy", n_demos=2, n_videos=2, heldout_videos=1, image_size=32, episode_length=10, eval_episodes=1,
@@ -162,10 +178,11 @@ PROFILES = {
         diffusion_flags=_flags("", down_dims="[16,32]", diffusion_step_embed_dim=16, num_inference_steps=2,
                                horizon=8, n_action_steps=4, spatial_softmax_num_keypoints=8),
     ),
-    # demo: the models of the cpu size on two tasks, 5 episodes each (a quick look, not a benchmark)
+    # demo: the models of the cpu size on two tasks, 20 episodes each (one episode is 5 points of a task's rate, so
+    # only large gaps show), with the trajectory model on every 4th evaluation step (as cpu_paired_track_every4)
     "demo": Profile(
-        name="demo", n_demos=5, n_videos=10, image_size=64, episode_length=150, eval_episodes=5,
-        track_steps=500, policy_steps=600, batch_size=16, tasks={"metaworld": ("button-press-v3", "drawer-open-v3")},
+        name="demo", n_demos=5, n_videos=10, image_size=64, episode_length=150, eval_episodes=20,
+        eval_batch_size=EVAL_BATCH_SIZE, eval_policy_flags=_flags("", track_update_every=4), track_steps=500, policy_steps=600, batch_size=16, tasks={"metaworld": ("button-press-v3", "drawer-open-v3")},
         # The demo's MoE experts are half the dense FFN's active FLOPs, without expert dropout (the sizing before
         # the FLOP-matched presets): matched multi-modal experts cost 2.5x a dense step on CPU (narrow sub-token
         # GEMMs, wide activations; benchmarks/MEASUREMENTS.md), which would take the demo past 30 minutes.
@@ -192,14 +209,29 @@ PROFILES = {
     # episode length) is a probe, not a setting: the first frame's tracks only, so how much the policy reads fresh ones.
     **{f"cpu_curves_track_every{k}": replace(CURVES, name=f"cpu_curves_track_every{k}", policies_from="cpu_curves",
                                              eval_policy_flags=_flags("", track_update_every=k)) for k in (4, 8, 150)},
+    # One frame of history instead of two (half the images per step) and twice the steps: the same stage-2 minutes
+    # spent on more epochs of the demos instead of on history.
+    "cpu_curves_history1_steps6400": replace(CURVES, name="cpu_curves_history1_steps6400", policy_steps=6400,
+                                             curve_steps=(3200, 6400),
+                                             policy_flags=_set_flags(CURVES.policy_flags, n_obs_steps=1)),
+    # ... with the chunks and temporal ensembling of cpu_curves_chunks: the two changes that did not cost success
+    "cpu_curves_history1_chunks_steps6400": replace(
+        CURVES, name="cpu_curves_history1_chunks_steps6400", policy_steps=6400, curve_steps=(3200, 6400),
+        policy_flags=_set_flags(CURVES.policy_flags, n_obs_steps=1, chunk_size=10, n_action_steps=1,
+                                temporal_ensemble_coeff=0.01)),
+    # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
+    # the same probe with the first frame's tracks only (k = 150, as above).
+    CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,
+    "cpu_curves_track_lr1e3_steps1600_track_every150": replace(
+        CURVES_TRACK_LR1E3_STEPS1600, name="cpu_curves_track_lr1e3_steps1600_track_every150",
+        policies_from=CURVES_TRACK_LR1E3_STEPS1600.name, eval_policy_flags=_flags("", track_update_every=150)),
     # Stage-1 arms, judged by held-out track error (``--track_models_only``), each one change to cpu_paired's stage 1:
     # a 10x learning rate with a 10% warm-up, decayed over the run (ATM's 1e-4 is tuned for ~100 epochs; the 400
     # steps are under one epoch of the videos) ...
     "cpu_track_lr1e3": _stage1_arm("lr1e3", track_flags=(*CPU.track_flags, *_flags(
         "", optimizer_lr=1e-3, scheduler_warmup_steps=40, scheduler_decay_steps=400))),
     # ... the same for 4x the steps (3.6 epochs of the 7042 frames): does more training get below zero motion?
-    "cpu_track_lr1e3_steps1600": _stage1_arm("lr1e3_steps1600", track_steps=1600, track_flags=(
-        *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=160, scheduler_decay_steps=1600))),
+    "cpu_track_lr1e3_steps1600": TRACK_LR1E3_STEPS1600,
     # ... the simulator's exact tracks instead of LK's: how much of stage 1's error the labels cause
     "cpu_track_sim": _stage1_arm("sim", tracker="sim"),
     "paper": Profile(

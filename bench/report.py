@@ -318,25 +318,36 @@ def _arm_change(arm: str, reference: str) -> str:
 
     if arm not in PROFILES:
         return f"`{arm}`"
-    extra = added_flags(PROFILES[arm].policy_flags, PROFILES[reference].policy_flags) + [
-        f"{flag} (evaluation only)" for flag in added_flags(PROFILES[arm].eval_policy_flags,
-                                                            PROFILES[reference].eval_policy_flags)]  # fmt: skip
+    a, r = PROFILES[arm], PROFILES[reference]
+    extra = [*added_flags(a.policy_flags, r.policy_flags),
+             *(f"{flag} (stage 1)" for flag in added_flags(a.track_flags, r.track_flags)),
+             *([f"stage-1 steps {r.track_steps} -> {a.track_steps}"] if a.track_steps != r.track_steps else []),
+             *([f"steps {r.policy_steps} -> {a.policy_steps}"] if a.policy_steps != r.policy_steps else []),
+             *(f"{flag} (evaluation only)" for flag in added_flags(a.eval_policy_flags, r.eval_policy_flags))]
     return f"`{arm}`: " + ", ".join(f"`{flag}`" for flag in extra)
 
 
 def _study(points: list[dict], reference: str = "cpu_curves") -> list[str]:
-    """The policy-quality study: each arm against the reference run at the arm's largest budget, paired."""
-    rows = study_rows(points, reference)
+    """The policy-quality study: each arm against the reference run at the arm's largest budget, paired; an arm
+    that evaluates another arm's policies (``policies_from``) against that arm."""
+    from bench.grid import PROFILES
+
+    references = {name: p.policies_from for name, p in PROFILES.items() if p.curve_steps and p.policies_from}
+    rows = study_rows(points, reference, references)
     out = []
     for suite in sorted({r.suite for r in rows}):
         out += [f"## {suite}: what each change buys (learning-curve harness, validation seeds)", "",
-                f"Each arm changes one thing in `{reference}`; both runs at the same policy-step budget, paired on the "
-                "same validation episodes (95% interval of the difference over the episodes, one training seed).", "",
+                f"Each arm changes one thing in `{reference}` (an arm that evaluates another arm's policies: in that "
+                "arm, named in the reference column); both runs at the same policy-step budget (an arm that "
+                "trains longer, against the reference's full run: steps arm / reference), paired on the same "
+                "validation episodes (95% interval of the difference over the episodes, one training seed).", "",
                 "| change | variant, seed | steps | success % | reference % | change - reference | stage-2 min (arm / "
                 "reference) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
         for r in (r for r in rows if r.suite == suite):
-            out.append(f"| {_arm_change(r.arm, reference)} | {r.variant}, {r.seed} | {r.policy_steps} | "
-                       f"{r.arm_point.success} | {r.reference_point.success} | {_signed(r.comparison.difference)}, "
+            steps = sorted({r.policy_steps, r.reference_point.policy_steps}, reverse=True)
+            named = "" if r.reference == reference else f" (`{r.reference}`)"
+            out.append(f"| {_arm_change(r.arm, r.reference)} | {r.variant}, {r.seed} | {' / '.join(map(str, steps))} | "
+                       f"{r.arm_point.success} | {r.reference_point.success}{named} | {_signed(r.comparison.difference)}, "
                        f"{r.comparison.verdict} | {r.arm_point.policy_minutes:.0f} / "
                        f"{r.reference_point.policy_minutes:.0f} |")  # fmt: skip
         out.append("")

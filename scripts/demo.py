@@ -28,7 +28,7 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["mate", "bc"])
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    grid = Grid(work=args.work, cells=args.work / "cells")
+    grid = Grid(work=args.work, cells=args.work / "cells", eval_workers=2)  # the two tasks side by side
     cells = [grid.run_cell("metaworld", PROFILES["demo"], variant, args.seed) for variant in args.variants]
     report = args.work / "RESULTS.md"
     report.write_text(render_report(cells))

@@ -14,7 +14,8 @@ import pytest
 import torch
 from test_mate_track import tiny_config
 
-from bench.grid import EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, Grid, Suite, _suites, evaluation_flags
+from bench.grid import (EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, Grid, Suite, _suites, added_flags,
+                        evaluation_flags)
 from bench.report import load_cells, load_track_models, render_report
 from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from lerobot_mate.moe import MoEConfig
@@ -172,6 +173,23 @@ def test_profiles_share_stage1_and_stage2_runs_only_when_they_train_alike(tmp_pa
     assert recorded == ["toy"]
     assert grid.track_model_dir(suite, toy_long, "mate") == grid.track_model_dir(suite, PROFILES["toy"], "mate")
     assert grid.cell_path("fake", "toy_long", "mate", 0) != grid.cell_path("fake", "toy", "mate", 0)
+
+
+def test_study_arms_set_each_policy_field_once_and_train_on_their_stage1_arm(tmp_path):
+    """An arm that changes a field its base profile sets replaces that flag (two values of one field would leave
+    the run's setting to flag order); a stage-2 arm on a stage-1 arm trains on that arm's trajectory models."""
+    for profile in PROFILES.values():
+        for flags in (profile.policy_flags, profile.track_flags):
+            fields = [flag.split("=", 1)[0] for flag in flags]
+            assert len(fields) == len(set(fields)), (profile.name, fields)
+    history = PROFILES["cpu_curves_history1_steps6400"]
+    assert added_flags(history.policy_flags, PROFILES["cpu_curves"].policy_flags) == ["n_obs_steps=1"]
+    grid = Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None)
+    suite = fake_suite([])
+    on_arm, arm = PROFILES["cpu_curves_track_lr1e3_steps1600"], PROFILES["cpu_track_lr1e3_steps1600"]
+    assert grid.track_model_dir(suite, on_arm, "baseline") == grid.track_model_dir(suite, arm, "baseline")
+    assert grid.track_model_dir(suite, on_arm, "baseline") != grid.track_model_dir(suite, PROFILES["cpu_curves"], "baseline")
+    assert Grid.training_profile(PROFILES["cpu_curves_track_lr1e3_steps1600_track_every150"]) is on_arm
 
 
 def cell(variant: str, seed: int, success: float, profile: str = "cpu", policy_steps: int = 400) -> dict:

@@ -210,6 +210,17 @@ def test_study_judges_each_arm_against_its_reference_run_paired_on_the_validatio
               {**_curve_point("bc", 400, 9.0, better), "profile": "cpu_curves_chunks"}]  # no bc reference: left out
     (row,) = study_rows(points)
     assert (row.arm, row.variant, row.policy_steps) == ("cpu_curves_chunks", "mate", 400)
+    # an arm that trains longer (cheaper steps, the same minutes) is judged against the reference's full run
+    longer = {**_curve_point("mate", 800, 20.0, better), "profile": "cpu_curves_history1_steps6400"}
+    (_, long_row) = study_rows([*points, longer])
+    assert (long_row.policy_steps, long_row.reference_point.policy_steps) == (800, 400)
+    assert "| `cpu_curves_history1_steps6400`: `n_obs_steps=1`, `steps 3200 -> 6400` | mate, 0 | 800 / 400 | 75.0 [" in (
+        render_report([], curve_points=[*points, longer]))
+    # an arm that evaluates another arm's policies is judged against that arm, not the reference profile
+    probe = {**_curve_point("mate", 800, 21.0, better), "profile": "probe"}
+    (probe_row,) = [r for r in study_rows([*points, longer, probe], references={"probe": longer["profile"]})
+                    if r.arm == "probe"]  # fmt: skip
+    assert probe_row.reference == longer["profile"] and probe_row.comparison.difference.mean == 0
     assert row.comparison.difference.mean == pytest.approx(50.0) and row.comparison.verdict == "holds"
     assert row.comparison.difference.low > 30  # paired: only the 20 episodes that differ vary
     table = render_report([], curve_points=points)
