@@ -214,6 +214,11 @@ PROFILES = {
     "cpu_curves_history1_steps6400": replace(CURVES, name="cpu_curves_history1_steps6400", policy_steps=6400,
                                              curve_steps=(3200, 6400),
                                              policy_flags=_set_flags(CURVES.policy_flags, n_obs_steps=1)),
+    # ... and its final checkpoints on the final evaluation seeds, as cpu_paired evaluates cpu_curves'
+    "cpu_paired_history1_steps6400": replace(CPU, name="cpu_paired_history1_steps6400", stage1_from="cpu_paired",
+                                             policy_steps=6400,
+                                             policy_flags=_set_flags(CPU.policy_flags, n_obs_steps=1),
+                                             policies_from="cpu_curves_history1_steps6400"),
     # ... with the chunks and temporal ensembling of cpu_curves_chunks: the two changes that did not cost success
     "cpu_curves_history1_chunks_steps6400": replace(
         CURVES, name="cpu_curves_history1_chunks_steps6400", policy_steps=6400, curve_steps=(3200, 6400),
@@ -369,12 +374,13 @@ class Grid:
 
     def train_policy(self, suite: Suite, profile: Profile, variant: Variant, seed: int):
         """The variant's trained policy: (checkpoint, trajectory-model dir or None, train seconds, routing)."""
+        # checked before anything is recorded or trained; its curve checkpoints too, whichever profile trains first
+        trainer = self.training_profile(profile)
         demos, _ = self.datasets(suite, profile)
         track_dir, track_seconds, routing = self.track_model(suite.name, profile, variant.name)
         flags = variant.policy_flags(profile)
         if track_dir is not None:
             flags.append(f"--policy.track_model_path={track_dir}")
-        trainer = self.training_profile(profile)  # its curve checkpoints too, whichever profile trains the run first
         out = self.cell_dir(suite, trainer, variant, seed) / "train"
         save_freq = math.gcd(*trainer.curve_steps) if trainer.curve_steps else max(1, profile.policy_steps // 4)
         policy_dir, policy_seconds = self.train(variant.policy_type, demos, out, profile.policy_steps, profile, seed,

@@ -14,8 +14,8 @@ import pytest
 import torch
 from test_mate_track import tiny_config
 
-from bench.grid import (EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, Grid, Suite, _suites, added_flags,
-                        evaluation_flags)
+from bench.grid import (EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, VARIANTS, Grid, Suite, _suites,
+                        added_flags, evaluation_flags)
 from bench.report import load_cells, load_track_models, render_report
 from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from lerobot_mate.moe import MoEConfig
@@ -168,6 +168,9 @@ def test_profiles_share_stage1_and_stage2_runs_only_when_they_train_alike(tmp_pa
     recorded = []
     suite = fake_suite(recorded)
     grid = Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None)
+    with pytest.raises(ValueError, match="train differently: policy_steps"):  # before anything is recorded
+        grid.train_policy(suite, replace(cpu, policy_steps=400), VARIANTS["mate"], seed=0)
+    assert recorded == []
     toy_long = replace(PROFILES["toy"], name="toy_long", stage1_from="toy")
     assert grid.datasets(suite, PROFILES["toy"]) == grid.datasets(suite, toy_long)
     assert recorded == ["toy"]
