@@ -165,6 +165,11 @@ CURVES_TRACK_LR1E3_STEPS1600 = replace(TRACK_LR1E3_STEPS1600, name="cpu_curves_t
                                        curve_steps=(1600, 3200))
 
 
+# cpu_curves with one frame of history for twice the steps (a study arm below)
+HISTORY1 = replace(CURVES, name="cpu_curves_history1_steps6400", policy_steps=6400, curve_steps=(3200, 6400),
+                   policy_flags=_set_flags(CURVES.policy_flags, n_obs_steps=1))
+
+
 PROFILES = {
     "toy": Profile(
         name="toy", n_demos=2, n_videos=2, heldout_videos=1, image_size=32, episode_length=10, eval_episodes=1,
@@ -182,7 +187,8 @@ PROFILES = {
     # only large gaps show), with the trajectory model on every 4th evaluation step (as cpu_paired_track_every4)
     "demo": Profile(
         name="demo", n_demos=5, n_videos=10, image_size=64, episode_length=150, eval_episodes=20,
-        eval_batch_size=EVAL_BATCH_SIZE, eval_policy_flags=_flags("", track_update_every=4), track_steps=500, policy_steps=600, batch_size=16, tasks={"metaworld": ("button-press-v3", "drawer-open-v3")},
+        eval_batch_size=EVAL_BATCH_SIZE, eval_policy_flags=_flags("", track_update_every=4), track_steps=500,
+        policy_steps=600, batch_size=16, tasks={"metaworld": ("button-press-v3", "drawer-open-v3")},
         # The demo's MoE experts are half the dense FFN's active FLOPs, without expert dropout (the sizing before
         # the FLOP-matched presets): matched multi-modal experts cost 2.5x a dense step on CPU (narrow sub-token
         # GEMMs, wide activations; benchmarks/MEASUREMENTS.md), which would take the demo past 30 minutes.
@@ -210,20 +216,16 @@ PROFILES = {
     **{f"cpu_curves_track_every{k}": replace(CURVES, name=f"cpu_curves_track_every{k}", policies_from="cpu_curves",
                                              eval_policy_flags=_flags("", track_update_every=k)) for k in (4, 8, 150)},
     # One frame of history instead of two (half the images per step) and twice the steps: the same stage-2 minutes
-    # spent on more epochs of the demos instead of on history.
-    "cpu_curves_history1_steps6400": replace(CURVES, name="cpu_curves_history1_steps6400", policy_steps=6400,
-                                             curve_steps=(3200, 6400),
-                                             policy_flags=_set_flags(CURVES.policy_flags, n_obs_steps=1)),
+    # spent on more epochs of the demos instead of on history ...
+    "cpu_curves_history1_steps6400": HISTORY1,
     # ... and its final checkpoints on the final evaluation seeds, as cpu_paired evaluates cpu_curves'
-    "cpu_paired_history1_steps6400": replace(CPU, name="cpu_paired_history1_steps6400", stage1_from="cpu_paired",
-                                             policy_steps=6400,
-                                             policy_flags=_set_flags(CPU.policy_flags, n_obs_steps=1),
-                                             policies_from="cpu_curves_history1_steps6400"),
+    "cpu_paired_history1_steps6400": replace(HISTORY1, name="cpu_paired_history1_steps6400", curve_steps=(),
+                                             policies_from=HISTORY1.name),
     # ... with the chunks and temporal ensembling of cpu_curves_chunks: the two changes that did not cost success
-    "cpu_curves_history1_chunks_steps6400": replace(
-        CURVES, name="cpu_curves_history1_chunks_steps6400", policy_steps=6400, curve_steps=(3200, 6400),
-        policy_flags=_set_flags(CURVES.policy_flags, n_obs_steps=1, chunk_size=10, n_action_steps=1,
-                                temporal_ensemble_coeff=0.01)),
+    "cpu_curves_history1_chunks_steps6400": replace(HISTORY1, name="cpu_curves_history1_chunks_steps6400",
+                                                    policy_flags=_set_flags(HISTORY1.policy_flags, chunk_size=10,
+                                                                            n_action_steps=1,
+                                                                            temporal_ensemble_coeff=0.01)),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,
