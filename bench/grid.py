@@ -347,7 +347,7 @@ class Grid:
         tasks = profile.tasks_of(suite)
         started = time.perf_counter()
         policy_dir, track_dir, seconds, routing = self.train_policy(suite, profile, variant, seed)
-        track_error = self.track_error(suite, profile, variant.track_preset, track_dir) if track_dir else None
+        track_error = self.track_error(suite, profile, variant.track_preset, track_dir, seed) if track_dir else None
         cell_dir = self.cell_dir(suite, profile, variant, seed)
         episodes = profile.eval_episodes if profile.name == "toy" else max(profile.eval_episodes, suite.min_eval_episodes)
         eval_started = time.perf_counter()
@@ -379,7 +379,7 @@ class Grid:
         # checked before anything is recorded or trained; its curve checkpoints too, whichever profile trains first
         trainer = self.training_profile(profile)
         demos, _ = self.datasets(suite, profile)
-        track_dir, track_seconds, routing = self.track_model(suite.name, profile, variant.name)
+        track_dir, track_seconds, routing = self.track_model(suite.name, profile, variant.name, seed)
         flags = variant.policy_flags(profile)
         if track_dir is not None:
             flags.append(f"--policy.track_model_path={track_dir}")
@@ -436,14 +436,16 @@ class Grid:
             points.append(json.loads(path.read_text()))
         return points[::-1]
 
-    def track_model(self, suite_name: str, profile: Profile, variant_name: str) -> tuple[Path | None, float, dict]:
-        """The variant's trained trajectory model (None without tracks), its training seconds and final routing."""
+    def track_model(self, suite_name: str, profile: Profile, variant_name: str,
+                    seed: int = 0) -> tuple[Path | None, float, dict]:
+        """The variant's trained trajectory model of training seed ``seed`` (None without tracks), its training
+        seconds and final routing. Each seed trains its own, so the seeds' spread includes stage 1's."""
         suite, preset = _suites()[suite_name], VARIANTS[variant_name].track_preset
         if preset is None:
             return None, 0.0, {}
         _, videos = self.datasets(suite, profile)
-        track_dir, seconds = self.train_track_model(suite, profile, preset, videos)
-        return track_dir, seconds, final_routing(self.track_model_dir(suite, profile, preset) / "telemetry.jsonl")
+        track_dir, seconds = self.train_track_model(suite, profile, preset, videos, seed)
+        return track_dir, seconds, final_routing(self.track_model_dir(suite, profile, preset, seed) / "telemetry.jsonl")
 
     def run_track_model(self, suite_name: str, profile: Profile, variant_name: str) -> dict:
         """Stage 1 alone: the variant's trajectory model, trained or reused, and its held-out track error; one
@@ -504,10 +506,10 @@ class Grid:
                 suite.record(root, name, profile.tasks_of(suite), heldout, seed=HELDOUT_RECORD_SEED)
         return root / f"{name}_videos"
 
-    def track_error(self, suite: Suite, profile: Profile, preset: str, track_dir: Path) -> dict:
+    def track_error(self, suite: Suite, profile: Profile, preset: str, track_dir: Path, seed: int = 0) -> dict:
         """The trajectory model's track error on the held-out videos (:func:`bench.track_error.cell_summary`),
         measured once per model: the JSON and a picture of true vs predicted tracks sit in its folder."""
-        out = self.track_model_dir(suite, profile, preset) / TRACK_ERROR_FILE
+        out = self.track_model_dir(suite, profile, preset, seed) / TRACK_ERROR_FILE
         videos = self.heldout_videos(suite, profile)
         with _exclusive(out.parent):
             if not out.is_file():
@@ -516,17 +518,19 @@ class Grid:
                           out.with_suffix(".log"))  # fmt: skip
         return cell_summary(out)
 
-    def track_model_dir(self, suite: Suite, profile: Profile, preset: str) -> Path:
+    def track_model_dir(self, suite: Suite, profile: Profile, preset: str, seed: int = 0) -> Path:
         name = f"{preset}_{profile.track_arm}" if profile.track_arm else preset
-        return self.work / f"{suite.name}_{profile.stage1_name}" / "track_models" / name
+        # seed 0's folder has no suffix: the models trained before stage 1 had a seed per cell keep their place
+        return self.work / f"{suite.name}_{profile.stage1_name}" / "track_models" / (f"{name}_seed{seed}" if seed else name)
 
-    def train_track_model(self, suite: Suite, profile: Profile, preset: str, videos: Path) -> tuple[Path, float]:
-        out = self.track_model_dir(suite, profile, preset)
+    def train_track_model(self, suite: Suite, profile: Profile, preset: str, videos: Path,
+                          seed: int = 0) -> tuple[Path, float]:
+        out = self.track_model_dir(suite, profile, preset, seed)
         flags = [f"--config_path={preset_path(preset)}", *profile.track_flags,
                  f"--policy.telemetry_path={out / 'telemetry.jsonl'}",
                  f"--policy.telemetry_every={max(1, profile.track_steps // 200)}"]  # fmt: skip
         with _exclusive(out):
-            return self.train("mate_track", videos, out / "train", profile.track_steps, profile, 0, flags)
+            return self.train("mate_track", videos, out / "train", profile.track_steps, profile, seed, flags)
 
     def train(self, policy_type: str, dataset: Path, output_dir: Path, steps: int, profile: Profile, seed: int, flags,
               save_freq: int | None = None) -> tuple[Path, float]:  # fmt: skip

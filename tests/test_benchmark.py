@@ -12,6 +12,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import load_file
 from test_mate_track import tiny_config
 
 from bench.grid import (EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, VARIANTS, Grid, Suite, _suites,
@@ -50,6 +51,13 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     messages.clear()
     grid.run_cell("metaworld", PROFILES["toy"], "mate", seed=0)
     assert path.stat().st_mtime_ns == stamp and any("skipped" in m for m in messages)
+
+    # each training seed has its own trajectory model (seed 0's is reused), so the seeds' spread includes stage 1's
+    seed0_dir, _, _ = grid.track_model("metaworld", PROFILES["toy"], "mate", seed=0)
+    seed1_dir, _, _ = grid.track_model("metaworld", PROFILES["toy"], "mate", seed=1)
+    assert seed1_dir != seed0_dir and json.loads((seed1_dir / "train_config.json").read_text())["seed"] == 1
+    weights = [load_file(str(d / "model.safetensors")) for d in (seed0_dir, seed1_dir)]
+    assert any(not torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
 
     report = render_report(load_cells(tmp_path / "cells"))
     assert "Table 2 layout" in report and "| mate |" in report and "59.67" in report and "paired protocol" in report
