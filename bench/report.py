@@ -595,7 +595,8 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
                     "Pixel error of each trajectory model's predicted tracks against the simulator's ground truth on "
                     "action-free videos recorded with another seed (`scripts/eval_track_model.py`), at the truly visible "
                     "steps 1..T-1 of windows queried with ground-truth points; zero motion = every point left at its "
-                    "query. One trajectory model per preset (training seed 0), shared by the policy seeds.", "",
+                    "query. One row per trajectory model: each training seed trains its own (cells from before that "
+                    "used seed 0's, which is then their row).", "",
                     *track_error, ""]  # fmt: skip
         routing = _routing(chosen)
         if routing:

@@ -31,26 +31,30 @@ def cell_summary(path: Path) -> dict:
 
 
 def track_error_table(cells: list[dict], rows: tuple[str, ...]) -> list[str]:
-    """One row per trajectory-model preset among ``cells`` (the cells of one suite and profile), ``rows``
-    first: median / p90 pixel error per camera and over all, beside zero motion's."""
-    summaries = {}
-    for cell in cells:
-        if cell.get("track_error") and cell["track_preset"] not in summaries:
-            summaries[cell["track_preset"]] = cell["track_error"]
-    if not summaries:
+    """One row per trajectory model among ``cells`` (the cells of one suite and profile), presets in ``rows``
+    order, then by training seed: median / p90 pixel error per camera and over all, beside zero motion's. A model
+    is its track-error file; cells that share one (seeds that used seed 0's model) give one row, seed 0's."""
+    models = {}
+    for cell in sorted(cells, key=lambda c: c["seed"]):
+        if cell.get("track_error"):
+            models.setdefault(cell["track_error"]["file"], (cell["track_preset"], cell["seed"], cell["track_error"]))
+    if not models:
         return []
-    cameras = sorted({key for s in summaries.values() for key, row in s.items() if isinstance(row, dict)})
+    cameras = sorted({key for _, _, s in models.values() for key, row in s.items() if isinstance(row, dict)})
     cameras.remove("all")
     columns = [*cameras, "all"]
     header = " | ".join(f"{c}: median / p90 px" for c in columns)
-    lines = [f"| trajectory model | {header} | zero motion (all): median / p90 px | errors scored |",
-             "|---|" + "---|" * (len(columns) + 2)]  # fmt: skip
-    for preset in sorted(summaries, key=lambda p: (rows.index(p) if p in rows else len(rows), p)):
-        summary = summaries[preset]
+    lines = [f"| trajectory model | training seed | {header} | zero motion (all): median / p90 px | errors scored |",
+             "|---|---|" + "---|" * (len(columns) + 2)]  # fmt: skip
+
+    def order(model: tuple[str, int, dict]) -> tuple:
+        return rows.index(model[0]) if model[0] in rows else len(rows), model[0], model[1]
+
+    for preset, seed, summary in sorted(models.values(), key=order):
         values = [f"{summary[c]['median_px']:.2f} / {summary[c]['p90_px']:.2f}" if c in summary else ""
                   for c in columns]  # fmt: skip
         every = summary["all"]
-        lines.append(f"| {preset} | " + " | ".join(values) + f" | {every['zero_motion_median_px']:.2f} / "
+        lines.append(f"| {preset} | {seed} | " + " | ".join(values) + f" | {every['zero_motion_median_px']:.2f} / "
                      f"{every['zero_motion_p90_px']:.2f} | {every['n_errors']} |")  # fmt: skip
     return lines
 

@@ -12,6 +12,7 @@ rerun reuses what finished, so an interrupted demo continues where it stopped.
 
 import argparse
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
@@ -28,8 +29,12 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["mate", "bc"])
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    grid = Grid(work=args.work, cells=args.work / "cells", eval_workers=2)  # the two tasks side by side
-    cells = [grid.run_cell("metaworld", PROFILES["demo"], variant, args.seed) for variant in args.variants]
+    # The variants side by side, one torch thread per run: BC trains and evaluates while the trajectory model trains
+    # (the grid's locks make the shared recordings once); each cell evaluates its two tasks side by side.
+    grid = Grid(work=args.work, cells=args.work / "cells", threads=1, eval_workers=2)
+    with ThreadPoolExecutor(max_workers=len(args.variants)) as pool:
+        cells = list(pool.map(lambda variant: grid.run_cell("metaworld", PROFILES["demo"], variant, args.seed),
+                              args.variants))
     report = args.work / "RESULTS.md"
     report.write_text(render_report(cells))
     tasks = list(cells[0]["per_task_success"])

@@ -13,6 +13,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from test_mate_track import TINY_FLAGS, features, tiny_config
 
 from bench.synthetic import make_synthetic_track_dataset
+from bench.track_error import track_error_table
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 from lerobot_mate.recording import ground_truth_path
 from lerobot_mate.tracks.annotate import load_episode_tracks
@@ -163,3 +164,20 @@ def test_script_scores_a_trained_model_on_heldout_videos_end_to_end(tmp_path):
 
     stage2 = subprocess.run([*script[:2], f"--policy.path={tmp_path}", *script[3:]], capture_output=True, text=True)
     assert stage2.returncode != 0 and "config.json does not exist" in stage2.stderr
+
+
+def test_report_gives_each_trajectory_model_a_row_and_a_shared_one_a_single_row():
+    """Seeds with their own trajectory model get a row each; older cells whose seeds shared seed 0's model
+    (the same track-error file) get that model's row once."""
+
+    def cell(preset: str, seed: int, file: str, median: float) -> dict:
+        error = {"median_px": median, "p90_px": 2 * median, "zero_motion_median_px": 1.0, "zero_motion_p90_px": 3.0,
+                 "n_errors": 10}  # fmt: skip
+        return {"track_preset": preset, "seed": seed, "track_error": {"all": error, "corner": error, "file": file}}
+
+    cells = [cell("mate", 1, "mate_seed1/track_error.json", 1.5), cell("mate", 0, "mate/track_error.json", 1.25),
+             cell("baseline", 0, "baseline/track_error.json", 1.0), cell("baseline", 1, "baseline/track_error.json", 1.0),
+             {"track_preset": None, "seed": 0, "track_error": None}]  # fmt: skip
+    rows = track_error_table(cells, ("baseline", "mate"))[2:]
+    assert [row.split(" | ")[:3] for row in rows] == [["| baseline", "0", "1.00 / 2.00"], ["| mate", "0", "1.25 / 2.50"],
+                                                      ["| mate", "1", "1.50 / 3.00"]]  # fmt: skip
