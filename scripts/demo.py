@@ -1,13 +1,14 @@
 """The main job on the embedded default: a small MetaWorld suite through both MATE stages.
 
-    python scripts/demo.py [--work outputs/demo] [--variants mate bc]
+    python scripts/demo.py [--work outputs/demo] [--variants mate bc] [--profile demo]
 
 For each variant it records the suite with MetaWorld's scripted experts (demos + action-free videos),
 labels the videos with point tracks (OpenCV Lucas-Kanade), trains the trajectory model with
 ``lerobot-train --policy.type=mate_track``, trains the policy with ``lerobot-train --policy.type=mate``
 and evaluates each task with ``lerobot-eval``; then it prints a results table. It is the benchmark grid's
 ``demo`` profile (``bench/grid.py``): everything offline through LeRobot's CLIs, and a
-rerun reuses what finished, so an interrupted demo continues where it stopped.
+rerun reuses what finished, so an interrupted demo continues where it stopped. ``--profile toy`` runs the same
+steps on one task with tiny models in 2-3 minutes: a check of the set-up, not a result.
 """
 
 import argparse
@@ -28,12 +29,13 @@ def main() -> None:
     parser.add_argument("--work", type=Path, default=REPO / "outputs" / "demo")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["mate", "bc"])
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--profile", choices=["demo", "toy"], default="demo")
     args = parser.parse_args()
     # The variants side by side, one torch thread per run: BC trains and evaluates while the trajectory model trains
     # (the grid's locks make the shared recordings once); each cell evaluates its two tasks side by side.
     grid = Grid(work=args.work, cells=args.work / "cells", threads=1, eval_workers=2)
     with ThreadPoolExecutor(max_workers=len(args.variants)) as pool:
-        cells = list(pool.map(lambda variant: grid.run_cell("metaworld", PROFILES["demo"], variant, args.seed),
+        cells = list(pool.map(lambda variant: grid.run_cell("metaworld", PROFILES[args.profile], variant, args.seed),
                               args.variants))
     report = args.work / "RESULTS.md"
     report.write_text(render_report(cells))

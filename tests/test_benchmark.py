@@ -136,6 +136,22 @@ def test_grids_side_by_side_record_a_suite_once(tmp_path):
     assert recorded == ["toy"] and paths[0] == paths[1]
 
 
+def test_demo_runs_its_variants_side_by_side_and_prints_the_table(tmp_path):
+    """The README's main job (``make demo``) on the toy profile: both variants' cells, their report and the table."""
+    pytest.importorskip("metaworld")
+    work = tmp_path / "demo"
+    result = subprocess.run([sys.executable, str(REPO / "scripts" / "demo.py"), "--profile", "toy", "--work", str(work)],
+                            capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = [line for line in result.stdout.splitlines() if line.startswith("| ")]
+    assert [row.split(" | ")[0] for row in rows] == ["| variant", "| mate", "| bc"] and "reach-v3" in rows[0]
+    assert "over 1 episodes per task (one episode = 100 points)" in result.stdout
+    assert result.stdout.count("[grid] recording metaworld") == 1  # the variants share one recording
+    assert {p.name for p in (work / "cells").glob("*.json")} == {"metaworld__toy__mate__seed0.json",
+                                                               "metaworld__toy__bc__seed0.json"}
+    assert "| mate |" in (work / "RESULTS.md").read_text()
+
+
 def test_eval_workers_evaluate_a_cells_tasks_side_by_side_and_keep_their_order(tmp_path):
     """With eval_workers=2 two tasks' evaluations run at once (each is its own lerobot-eval process); the
     results come back keyed by task in the suite's order, whichever finishes first."""
