@@ -215,6 +215,38 @@ def load_track_models(cells_dir: str | Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted((Path(cells_dir) / "track_models").glob("*.json"))]
 
 
+def load_track_reliance(folder: str | Path) -> list[dict]:
+    """The runs of ``scripts/probe_track_reliance.py`` in ``folder`` (one JSON each), named by their file."""
+    return [{"name": p.stem, **json.loads(p.read_text())} for p in sorted(Path(folder).glob("*.json"))]
+
+
+def _track_reliance(probes: list[dict]) -> list[str]:
+    """Action loss of trained policies with their tracks and with them replaced: do they read them?"""
+    if not probes:
+        return []
+    out = ["## metaworld: does a guided policy read its tracks? (action loss with the tracks replaced)", "",
+           "`scripts/probe_track_reliance.py`: each trained policy's action loss (MSE in its normalised units, eval mode) "
+           "on its own training demos, scored batch by batch with the tracks its trajectory model predicts, with every "
+           "point left at its query for the whole horizon (zero motion) and with another sample's tracks; the change "
+           "against the predicted tracks with a 95% bootstrap interval over the batches. A policy that reads its "
+           "tracks scores worse without them.", "",
+           "| policy (run, checkpoint) | samples | predicted | zero motion: MSE, change | other sample: MSE, change |",
+           "|---|---|---|---|---|"]  # fmt: skip
+    for run in probes:
+        rows = {row["condition"]: row for row in run["rows"]}
+        reference = rows["predicted"]["action_mse"]
+
+        def cell(name: str) -> str:
+            mean, low, high = rows[name]["change"]
+            return (f"{rows[name]['action_mse']:.4f}, {mean:+.4f} [{low:+.4f}, {high:+.4f}] "
+                    f"({100 * mean / reference:+.0f}%)")  # fmt: skip
+
+        out.append(f"| `{run['name']}` | {run['samples']} | {reference:.4f} | {cell('zero motion')} | "
+                   f"{cell('other sample')} |")
+    commands = sorted({run["command"] for run in probes if "command" in run})
+    return [*out, "", *[f"- command: `{command}`" for command in commands], ""]
+
+
 def _stage1(models: list[dict]) -> list[str]:
     """Held-out track error of every trajectory model trained alone: presets and stage-1 arms side by side."""
     out = []
@@ -549,9 +581,10 @@ def execution_table(data: dict) -> list[str]:
 
 def render_report(cells: list[dict], figures_dir: Path | None = None, expert: dict | None = None,
                   curve_points: list[dict] | None = None, pingpong: dict | None = None,
-                  track_models: list[dict] | None = None) -> str:  # fmt: skip
+                  track_models: list[dict] | None = None, track_reliance: list[dict] | None = None) -> str:  # fmt: skip
     """RESULTS.md from the cells; ``expert``: the row of ``scripts/eval_mw_expert.py``; ``curve_points``:
-    :func:`load_curve_points`; ``track_models``: :func:`load_track_models`; ``pingpong``: ``{"runs": ...,
+    :func:`load_curve_points`; ``track_models``: :func:`load_track_models`; ``track_reliance``:
+    :func:`load_track_reliance`; ``pingpong``: ``{"runs": ...,
     "probe": ..., "expert": ...}`` for :func:`pingpong_section`, and ``"execution"``: ``{purpose: data}`` for
     :func:`execution_table`."""
     out = ["# Few-demo benchmark results", "",
@@ -566,7 +599,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
         table_tennis += [*EXECUTION_SECTIONS[purpose], "", *execution_table(data), ""]
     if not cells:
         return "\n".join([*out, "No finished cells yet.", "", *_curves(curve_points or []), *_study(curve_points or []),
-                          *_stage1(track_models or []), *table_tennis])
+                          *_stage1(track_models or []), *_track_reliance(track_reliance or []), *table_tennis])
     for suite, profile, label in sorted({(c["suite"], c["profile"]["name"], protocol(c)) for c in cells}):
         chosen = [c for c in cells if c["suite"] == suite and c["profile"]["name"] == profile and protocol(c) == label]
         example = chosen[0]
@@ -608,6 +641,7 @@ def render_report(cells: list[dict], figures_dir: Path | None = None, expert: di
     out += _curves(curve_points or [])
     out += _study(curve_points or [])
     out += _stage1(track_models or [])
+    out += _track_reliance(track_reliance or [])
     out += table_tennis
     if expert is not None:
         seeds = expert["eval_seeds"]

@@ -16,6 +16,7 @@ from bench.report import (  # noqa: E402
     load_cells,
     load_curve_points,
     load_track_models,
+    load_track_reliance,
     render_report,
 )
 
@@ -41,7 +42,8 @@ def main() -> None:
                              if (path := benchmarks / f"pingpong_execution_{purpose}.json").is_file()}  # fmt: skip
     report = render_report(load_cells(args.cells), figures_dir=args.out.parent, expert=expert,
                            curve_points=load_curve_points(args.cells), pingpong=pingpong,
-                           track_models=load_track_models(args.cells))
+                           track_models=load_track_models(args.cells),
+                           track_reliance=load_track_reliance(benchmarks / "track_reliance"))
     args.out.write_text(report)
     print(args.out)
 

@@ -17,7 +17,7 @@ from test_mate_track import tiny_config
 
 from bench.grid import (EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, VARIANTS, Grid, Suite, _suites,
                         added_flags, evaluation_flags)
-from bench.report import load_cells, load_track_models, render_report
+from bench.report import load_cells, load_track_models, load_track_reliance, render_report
 from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
@@ -309,6 +309,19 @@ def test_stage1_table_on_moving_points_pairs_the_moving_means():
 
 def test_report_without_cells_says_so():
     assert "No finished cells yet" in render_report([])
+
+
+def test_report_shows_each_track_reliance_probe_with_its_change_and_command(tmp_path):
+    """scripts/probe_track_reliance.py's JSONs (benchmarks/track_reliance/) as a table: one row per probed policy."""
+    rows = [{"condition": "predicted", "action_mse": 0.02, "change": [0.0, 0.0, 0.0]},
+            {"condition": "zero motion", "action_mse": 0.03, "change": [0.01, 0.005, 0.015]},
+            {"condition": "other sample", "action_mse": 0.02, "change": [0.0, -0.001, 0.001]}]
+    (tmp_path / "mate_step3200.json").write_text(json.dumps({"samples": 640, "rows": rows, "command": "probe it"}))
+    report = render_report([], track_reliance=load_track_reliance(tmp_path))
+    assert ("| `mate_step3200` | 640 | 0.0200 | 0.0300, +0.0100 [+0.0050, +0.0150] (+50%) | "
+            "0.0200, +0.0000 [-0.0010, +0.0010] (+0%) |") in report
+    assert "- command: `probe it`" in report and "does a guided policy read its tracks" in report
+    assert "read its tracks" not in render_report([])
 
 
 def test_plot_routing_draws_both_scores(tmp_path):

@@ -487,3 +487,23 @@ def test_lerobot_train_with_in_training_eval_on_the_project_env(tmp_path):
     assert train.returncode == 0, train.stderr[-3000:]
     assert "pc_success" in train.stdout + train.stderr
     assert list((run / "eval").rglob("*.mp4")), "in-training evaluation wrote no rollout video"
+
+
+def test_track_reliance_probe_changes_only_the_tracks(tmp_path):
+    """scripts/probe_track_reliance.py: its "predicted" condition is the policy's own loss, "zero motion" leaves every
+    point at its query, "other sample" gives each sample another's tracks; the policy is left as it was."""
+    from bench.track_reliance import probe, replaced_tracks
+
+    policy = make_policy(save_track_model(tmp_path / "track")).eval()
+    batch = training_batch(policy, batch_size=3)
+    tracks = torch.rand(3, 2, 1, 4, policy.track_model.queries.shape[0], 2)
+    conditions = replaced_tracks(tracks, policy.track_model.queries)
+    assert torch.equal(conditions["predicted"], tracks) and torch.equal(conditions["other sample"][1], tracks[0])
+    assert torch.equal(conditions["zero motion"][2, 1, 0, 3], policy.track_model.queries)
+    predict_windows = policy.track_model.predict_windows
+    with torch.no_grad():
+        own = policy.forward(batch)[1]["action_loss"]
+        losses = probe(policy, [batch])
+    assert losses["predicted"] == [pytest.approx(own)]
+    assert losses["zero motion"][0] != pytest.approx(own)  # the head reads the raw tracks (late fusion)
+    assert policy.track_model.predict_windows == predict_windows

@@ -1,0 +1,51 @@
+"""Does a trained ``mate`` policy read its tracks? Its action loss with the predicted tracks and with them replaced
+(``scripts/probe_track_reliance.py`` runs it over a dataset)."""
+
+import numpy as np
+from torch import Tensor
+
+from lerobot_mate.policies.mate.modeling_mate import MATEPolicy
+
+CONDITIONS = ("predicted", "zero motion", "other sample")
+
+
+def replaced_tracks(tracks: Tensor, queries: Tensor) -> dict[str, Tensor]:
+    """(B, H, V, T, N, 2) predicted tracks of the (N, 2) query grid -> the tracks of each condition, same shape."""
+    return {
+        "predicted": tracks,
+        "zero motion": queries.to(tracks).expand_as(tracks).clone(),
+        "other sample": tracks.roll(1, dims=0),
+    }
+
+
+def probe(policy: MATEPolicy, batches) -> dict[str, list[float]]:
+    """Action loss of each condition per batch (batches already through the policy's pre-processor)."""
+    track_model = policy.track_model
+    if track_model is None:
+        raise ValueError("the policy has no trajectory model (use_tracks=false): there are no tracks to replace")
+    predict_windows = track_model.predict_windows
+    losses: dict[str, list[float]] = {name: [] for name in CONDITIONS}
+    try:
+        for batch in batches:
+            tracks: dict[str, Tensor] = {}
+
+            def conditioned(images, text, keys, name):
+                if not tracks:
+                    tracks.update(replaced_tracks(predict_windows(images, text, keys), track_model.queries))
+                return tracks[name]
+
+            for name in CONDITIONS:
+                track_model.predict_windows = lambda images, text, keys, name=name: conditioned(images, text, keys, name)
+                _, info = policy.forward(batch)
+                losses[name].append(info["action_loss"])
+    finally:
+        track_model.predict_windows = predict_windows
+    return losses
+
+
+def change_interval(condition: list[float], reference: list[float], replicates: int = 10_000) -> tuple[float, float, float]:
+    """Mean per-batch loss of ``condition`` minus ``reference``, with a 95% bootstrap interval over the batches."""
+    d = np.asarray(condition) - np.asarray(reference)
+    draws = np.random.default_rng(0).integers(len(d), size=(replicates, len(d)))
+    low, high = np.percentile(d[draws].mean(axis=1), [2.5, 97.5])
+    return float(d.mean()), float(low), float(high)
