@@ -228,9 +228,11 @@ def _track_reliance(probes: list[dict]) -> list[str]:
            "`scripts/probe_track_reliance.py`: each trained policy's action loss (MSE in its normalised units, eval mode) "
            "on its own training demos, scored batch by batch with the tracks its trajectory model predicts, with every "
            "point left at its query for the whole horizon (zero motion) and with another sample's tracks; the change "
-           "against the predicted tracks with a 95% bootstrap interval over the batches. A policy that reads its "
-           "tracks scores worse without them.", "",
-           "| policy (run, checkpoint) | samples | predicted | zero motion: MSE, change | other sample: MSE, change |",
+           "against the predicted tracks with a 95% bootstrap interval over the batches, and how far each replacement "
+           "moves the tracks (mean pixels per point and step). A policy that reads its tracks scores worse without "
+           "them; a replacement that barely moves them tests little.", "",
+           "| policy (run, checkpoint) | samples | predicted: MSE | zero motion: tracks moved px; MSE, change | "
+           "other sample: tracks moved px; MSE, change |",
            "|---|---|---|---|---|"]  # fmt: skip
     for run in probes:
         rows = {row["condition"]: row for row in run["rows"]}
@@ -238,7 +240,8 @@ def _track_reliance(probes: list[dict]) -> list[str]:
 
         def cell(name: str) -> str:
             mean, low, high = rows[name]["change"]
-            return (f"{rows[name]['action_mse']:.4f}, {mean:+.4f} [{low:+.4f}, {high:+.4f}] "
+            moved = f"{rows[name]['tracks_moved_px']:.2f} px; " if "tracks_moved_px" in rows[name] else ""
+            return (f"{moved}{rows[name]['action_mse']:.4f}, {mean:+.4f} [{low:+.4f}, {high:+.4f}] "
                     f"({100 * mean / reference:+.0f}%)")  # fmt: skip
 
         out.append(f"| `{run['name']}` | {run['samples']} | {reference:.4f} | {cell('zero motion')} | "

@@ -18,13 +18,15 @@ def replaced_tracks(tracks: Tensor, queries: Tensor) -> dict[str, Tensor]:
     }
 
 
-def probe(policy: MATEPolicy, batches) -> dict[str, list[float]]:
-    """Action loss of each condition per batch (batches already through the policy's pre-processor)."""
+def probe(policy: MATEPolicy, batches) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """Per batch (already through the policy's pre-processor) and condition: the action loss, and how far the
+    condition's tracks are from the predicted ones (mean distance per point and step, in image widths)."""
     track_model = policy.track_model
     if track_model is None:
         raise ValueError("the policy has no trajectory model (use_tracks=false): there are no tracks to replace")
     predict_windows = track_model.predict_windows
     losses: dict[str, list[float]] = {name: [] for name in CONDITIONS}
+    distances: dict[str, list[float]] = {name: [] for name in CONDITIONS}
     try:
         for batch in batches:
             tracks: dict[str, Tensor] = {}
@@ -38,9 +40,10 @@ def probe(policy: MATEPolicy, batches) -> dict[str, list[float]]:
                 track_model.predict_windows = lambda images, text, keys, name=name: conditioned(images, text, keys, name)
                 _, info = policy.forward(batch)
                 losses[name].append(info["action_loss"])
+                distances[name].append(float((tracks[name] - tracks["predicted"]).norm(dim=-1).mean()))
     finally:
         track_model.predict_windows = predict_windows
-    return losses
+    return losses, distances
 
 
 def change_interval(condition: list[float], reference: list[float], replicates: int = 10_000) -> tuple[float, float, float]:

@@ -9,8 +9,9 @@ three times, the trajectory model queried once: with its tracks (``predicted``),
 for the whole horizon (``zero motion``: tracks that say nothing) and with another sample's tracks (``other sample``:
 the batch rolled by one; shuffled, that is another episode's frame, mostly another task's). A policy that reads its
 tracks scores worse without them; one whose loss does not move acts on the images, the state and the task alone.
-Prints the table (action MSE in the policy's normalised units; the change against ``predicted`` with a 95% bootstrap
-interval over the batches) and writes it as JSON.
+Prints the table (how far each condition moves the tracks, mean pixels per point and step at the policy's image size;
+action MSE in the policy's normalised units; the change against ``predicted`` with a 95% bootstrap interval over the
+batches) and writes it as JSON.
 """
 
 import argparse
@@ -49,17 +50,20 @@ def main() -> None:
                                          generator=torch.Generator().manual_seed(0))
     batches = (preprocessor(batch) for i, batch in enumerate(loader) if args.max_batches is None or i < args.max_batches)
     with torch.no_grad():
-        losses = probe(policy, batches)
+        losses, distances = probe(policy, batches)
 
     rows = []
     for name in CONDITIONS:
         change = change_interval(losses[name], losses["predicted"])
-        rows.append({"condition": name, "action_mse": float(np.mean(losses[name])), "change": change})
-    print("| tracks | action MSE | change against predicted [95% interval over batches] |\n|---|---|---|")
+        moved_px = float(np.mean(distances[name])) * policy.config.image_size
+        rows.append({"condition": name, "action_mse": float(np.mean(losses[name])), "change": change,
+                     "tracks_moved_px": moved_px})  # fmt: skip
+    print("| tracks | moved from predicted (px) | action MSE | change against predicted [95% interval over batches] |\n"
+          "|---|---|---|---|")
     for row in rows:
         mean, low, high = row["change"]
-        print(f"| {row['condition']} | {row['action_mse']:.4f} | {mean:+.4f} [{low:+.4f}, {high:+.4f}] "
-              f"({100 * mean / rows[0]['action_mse']:+.0f}%) |")
+        print(f"| {row['condition']} | {row['tracks_moved_px']:.2f} | {row['action_mse']:.4f} | {mean:+.4f} "
+              f"[{low:+.4f}, {high:+.4f}] ({100 * mean / rows[0]['action_mse']:+.0f}%) |")
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps({
         "policy": str(args.policy_path), "dataset": str(args.root), "batch_size": args.batch_size,

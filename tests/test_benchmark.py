@@ -314,11 +314,11 @@ def test_report_without_cells_says_so():
 def test_report_shows_each_track_reliance_probe_with_its_change_and_command(tmp_path):
     """scripts/probe_track_reliance.py's JSONs (benchmarks/track_reliance/) as a table: one row per probed policy."""
     rows = [{"condition": "predicted", "action_mse": 0.02, "change": [0.0, 0.0, 0.0]},
-            {"condition": "zero motion", "action_mse": 0.03, "change": [0.01, 0.005, 0.015]},
+            {"condition": "zero motion", "action_mse": 0.03, "change": [0.01, 0.005, 0.015], "tracks_moved_px": 1.5},
             {"condition": "other sample", "action_mse": 0.02, "change": [0.0, -0.001, 0.001]}]
     (tmp_path / "mate_step3200.json").write_text(json.dumps({"samples": 640, "rows": rows, "command": "probe it"}))
     report = render_report([], track_reliance=load_track_reliance(tmp_path))
-    assert ("| `mate_step3200` | 640 | 0.0200 | 0.0300, +0.0100 [+0.0050, +0.0150] (+50%) | "
+    assert ("| `mate_step3200` | 640 | 0.0200 | 1.50 px; 0.0300, +0.0100 [+0.0050, +0.0150] (+50%) | "
             "0.0200, +0.0000 [-0.0010, +0.0010] (+0%) |") in report
     assert "- command: `probe it`" in report and "does a guided policy read its tracks" in report
     assert "read its tracks" not in render_report([])

@@ -503,7 +503,8 @@ def test_track_reliance_probe_changes_only_the_tracks(tmp_path):
     predict_windows = policy.track_model.predict_windows
     with torch.no_grad():
         own = policy.forward(batch)[1]["action_loss"]
-        losses = probe(policy, [batch])
-    assert losses["predicted"] == [pytest.approx(own)]
+        losses, distances = probe(policy, [batch])
+    assert losses["predicted"] == [pytest.approx(own)] and distances["predicted"] == [0.0]
+    assert distances["zero motion"][0] > 0 and distances["other sample"][0] > 0
     assert losses["zero motion"][0] != pytest.approx(own)  # the head reads the raw tracks (late fusion)
     assert policy.track_model.predict_windows == predict_windows
