@@ -237,17 +237,17 @@ def _track_reliance(probes: list[dict]) -> list[str]:
     for run in probes:
         rows = {row["condition"]: row for row in run["rows"]}
         reference = rows["predicted"]["action_mse"]
-
-        def cell(name: str) -> str:
-            mean, low, high = rows[name]["change"]
-            moved = f"{rows[name]['tracks_moved_px']:.2f} px; " if "tracks_moved_px" in rows[name] else ""
-            return (f"{moved}{rows[name]['action_mse']:.4f}, {mean:+.4f} [{low:+.4f}, {high:+.4f}] "
-                    f"({100 * mean / reference:+.0f}%)")  # fmt: skip
-
-        out.append(f"| `{run['name']}` | {run['samples']} | {reference:.4f} | {cell('zero motion')} | "
-                   f"{cell('other sample')} |")
+        out.append(f"| `{run['name']}` | {run['samples']} | {reference:.4f} | "
+                   f"{_reliance_cell(rows['zero motion'], reference)} | {_reliance_cell(rows['other sample'], reference)} |")
     commands = sorted({run["command"] for run in probes if "command" in run})
     return [*out, "", *[f"- command: `{command}`" for command in commands], ""]
+
+
+def _reliance_cell(row: dict, reference: float) -> str:
+    """One replaced-tracks condition: how far it moved the tracks, its loss and the change against ``reference``."""
+    mean, low, high = row["change"]
+    moved = f"{row['tracks_moved_px']:.2f} px; " if "tracks_moved_px" in row else ""
+    return f"{moved}{row['action_mse']:.4f}, {mean:+.4f} [{low:+.4f}, {high:+.4f}] ({100 * mean / reference:+.0f}%)"
 
 
 def _stage1(models: list[dict]) -> list[str]:

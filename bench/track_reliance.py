@@ -31,8 +31,8 @@ def probe(policy: MATEPolicy, batches) -> tuple[dict[str, list[float]], dict[str
         for batch in batches:
             tracks: dict[str, Tensor] = {}
 
-            def conditioned(images, text, keys, name):
-                if not tracks:
+            def conditioned(images, text, keys, name, tracks=tracks):
+                if not tracks:  # the first condition of the batch queries the trajectory model
                     tracks.update(replaced_tracks(predict_windows(images, text, keys), track_model.queries))
                 return tracks[name]
 
