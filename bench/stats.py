@@ -107,6 +107,15 @@ class Comparison:
     paired: bool
 
 
+def mean_difference(a, b, replicates: int = 10_000) -> tuple[float, float, float]:
+    """Mean of ``a - b`` over paired units (held-out videos, batches), with a 95% bootstrap interval over the
+    units: ``(difference, low, high)``."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    draws = np.random.default_rng(0).integers(len(d), size=(replicates, len(d)))
+    low, high = np.percentile(d[draws].mean(axis=1), [2.5, 97.5])
+    return float(d.mean()), float(low), float(high)
+
+
 def verdict(low: float, high: float, op: str) -> str:
     """"holds" / "reversed" / "not resolved" for the claim "a op b" given the interval of a - b."""
     if op not in (">", "<"):

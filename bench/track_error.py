@@ -9,7 +9,7 @@ trained trajectory model and keeps :func:`cell_summary` of its JSON in every cel
 import json
 from pathlib import Path
 
-import numpy as np
+from bench.stats import mean_difference
 
 HELDOUT_RECORD_SEED = 1
 TRACK_ERROR_FILE = "track_error.json"  # in the trajectory model's folder, with track_error.png beside it
@@ -66,7 +66,4 @@ def paired_difference(a: dict, b: dict, replicates: int = 10_000) -> tuple[float
     videos = sorted(set(a) & set(b), key=int)
     if not videos:
         raise ValueError("the two trajectory models share no scored held-out video")
-    d = np.array([a[v] - b[v] for v in videos])
-    draws = np.random.default_rng(0).integers(len(d), size=(replicates, len(d)))
-    low, high = np.percentile(d[draws].mean(axis=1), [2.5, 97.5])
-    return float(d.mean()), float(low), float(high), len(d)
+    return (*mean_difference([a[v] for v in videos], [b[v] for v in videos], replicates), len(videos))

@@ -1,7 +1,6 @@
 """Does a trained ``mate`` policy read its tracks? Its action loss with the predicted tracks and with them replaced
 (``scripts/probe_track_reliance.py`` runs it over a dataset)."""
 
-import numpy as np
 from torch import Tensor
 
 from lerobot_mate.policies.mate.modeling_mate import MATEPolicy
@@ -45,10 +44,3 @@ def probe(policy: MATEPolicy, batches) -> tuple[dict[str, list[float]], dict[str
         track_model.predict_windows = predict_windows
     return losses, distances
 
-
-def change_interval(condition: list[float], reference: list[float], replicates: int = 10_000) -> tuple[float, float, float]:
-    """Mean per-batch loss of ``condition`` minus ``reference``, with a 95% bootstrap interval over the batches."""
-    d = np.asarray(condition) - np.asarray(reference)
-    draws = np.random.default_rng(0).integers(len(d), size=(replicates, len(d)))
-    low, high = np.percentile(d[draws].mean(axis=1), [2.5, 97.5])
-    return float(d.mean()), float(low), float(high)

@@ -30,7 +30,8 @@ import lerobot_mate  # noqa: F401  (registers the policy types)
 from lerobot_mate.policies.mate.modeling_mate import MATEPolicy
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
-from bench.track_reliance import CONDITIONS, change_interval, probe  # noqa: E402
+from bench.stats import mean_difference  # noqa: E402
+from bench.track_reliance import CONDITIONS, probe  # noqa: E402
 
 
 def main() -> None:
@@ -54,7 +55,7 @@ def main() -> None:
 
     rows = []
     for name in CONDITIONS:
-        change = change_interval(losses[name], losses["predicted"])
+        change = mean_difference(losses[name], losses["predicted"])
         moved_px = float(np.mean(distances[name])) * policy.config.image_size
         rows.append({"condition": name, "action_mse": float(np.mean(losses[name])), "change": change,
                      "tracks_moved_px": moved_px})  # fmt: skip

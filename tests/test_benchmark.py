@@ -15,29 +15,10 @@ import torch
 from safetensors.torch import load_file
 from test_mate_track import tiny_config
 
-from bench.grid import (
-    EVAL_SEED_START,
-    PROFILES,
-    VALIDATION_SEED_START,
-    VARIANTS,
-    Grid,
-    Suite,
-    _suites,
-    added_flags,
-    evaluation_flags,
-)
-from bench.report import (
-    load_cells,
-    load_track_models,
-    load_track_reliance,
-    render_report,
-)
-from bench.routing_analysis import (
-    MODALITIES,
-    expert_share_by_modality,
-    plot_expert_share,
-    plot_routing,
-)
+from bench.grid import (EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, VARIANTS, Grid, Suite, _suites,
+                        added_flags, evaluation_flags)
+from bench.report import load_cells, load_track_models, load_track_reliance, render_report
+from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 
