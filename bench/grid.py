@@ -57,7 +57,8 @@ class Profile:
     ``track_arm`` names a change to stage 1's training (in ``track_flags`` or ``tracker``): its trajectory
     models sit beside the unchanged ones of the same ``stage1_from``, as ``<preset>_<track_arm>``. ``tracker``
     labels the action-free videos: ``lk`` (works on real video) or ``sim`` (the simulator's exact tracks, the
-    upper-bound reference); labels of another tracker than ``lk`` sit in their own folder. ``policies_from``
+    upper-bound reference); ``label_settings`` change other ``TrackLabelConfig`` fields (which points the pool
+    keeps); labels of another tracker than ``lk`` or with settings sit in their own folder. ``policies_from``
     names a profile with the same training settings whose stage-2 runs this one evaluates instead of training
     its own (``cpu_paired`` evaluates the final checkpoints of the ``cpu_curves`` runs). ``eval_policy_flags``
     change how a trained ``mate`` policy runs in evaluation (e.g. ``--policy.track_update_every``), not its
@@ -85,13 +86,21 @@ class Profile:
     heldout_videos: int = 5
     track_arm: str = ""
     tracker: str = "lk"
+    label_settings: tuple[tuple[str, float], ...] = ()  # (TrackLabelConfig field, value) pairs
     policies_from: str | None = None
     eval_policy_flags: tuple[str, ...] = ()
 
     def __post_init__(self):
-        if self.stage1_from and self.tracker != "lk" and not self.track_arm:
-            raise ValueError(f"profile {self.name!r} labels with tracker {self.tracker!r} and shares the trajectory "
-                             f"models of {self.stage1_from!r}: give it a track_arm so its models sit apart")
+        if self.stage1_from and self.labels != "tracks" and not self.track_arm:
+            raise ValueError(f"profile {self.name!r} labels with tracker {self.tracker!r} and settings "
+                             f"{self.label_settings} and shares the trajectory models of {self.stage1_from!r}: give "
+                             "it a track_arm so its models sit apart")
+
+    @property
+    def labels(self) -> str:
+        """Name of the labelled videos' folder suffix: LK's default labels kept their old name, ``tracks``."""
+        settings = "".join(f"_{key}{value:g}" for key, value in self.label_settings)
+        return ("tracks" if self.tracker == "lk" else f"tracks_{self.tracker}") + settings
 
     @property
     def stage1_name(self) -> str:
@@ -104,7 +113,8 @@ class Profile:
 
 
 # What a stage-2 run depends on: profiles equal in these train the same policies
-TRAINING_FIELDS = ("n_demos", "n_videos", "image_size", "stage1_name", "track_arm", "tracker", "track_steps",
+TRAINING_FIELDS = ("n_demos", "n_videos", "image_size", "stage1_name", "track_arm", "tracker", "label_settings",
+                   "track_steps",
                    "track_flags", "policy_steps", "batch_size", "policy_flags", "act_flags", "diffusion_flags", "tasks")
 
 
@@ -163,6 +173,30 @@ TRACK_LR1E3_STEPS1600 = _stage1_arm("lr1e3_steps1600", track_steps=1600, track_f
 # Stage 2 of cpu_curves on that trajectory model, evaluated at 1600 and 3200 steps
 CURVES_TRACK_LR1E3_STEPS1600 = replace(TRACK_LR1E3_STEPS1600, name="cpu_curves_track_lr1e3_steps1600",
                                        curve_steps=(1600, 3200))
+
+
+def _longer_lr1e3_arm(change: str, track_flags: tuple[str, ...] = (), **changes) -> Profile:
+    """Stage-1 arm ``cpu_track_lr1e3_steps1600_<change>``: that arm with ``track_flags`` added and ``changes``."""
+    arm = f"lr1e3_steps1600_{change}"
+    return replace(TRACK_LR1E3_STEPS1600, name=f"cpu_track_{arm}", track_arm=arm,
+                   track_flags=(*TRACK_LR1E3_STEPS1600.track_flags, *track_flags), **changes)  # fmt: skip
+
+
+def _guided_on(stage1: Profile) -> Profile:
+    """Stage 2 of cpu_curves on the trajectory models of a stage-1 arm, evaluated at its full budget."""
+    return replace(stage1, name=f"cpu_curves_{stage1.name.removeprefix('cpu_')}", curve_steps=(CURVES.policy_steps,))
+
+
+# ... trained on the track loss alone, on unmasked frames: ATM's masked-patch term (weight 1 against the tracks'
+# 10) is several times the track term at these error sizes, so it claims most of the shared encoder
+TRACK_ONLY_FLAGS = _flags("", image_loss_weight=0.0, mask_ratio=0.0)
+# Label settings that keep ATM's random points: 1000 queries a window, kept where they move (ATM keeps
+# var_x + var_y > 10 px^2 at 128 px: a spread over 0.025 of the image; the default 0.01 at 64 px is 0.6 px, under
+# LK's jitter, and its 128 queries find few points on the robot)
+ATM_POINTS = (("n_random_queries", 1000), ("min_motion", 0.025))
+LONGER_LR1E3_ARMS = (_longer_lr1e3_arm("trackonly", TRACK_ONLY_FLAGS),
+                     _longer_lr1e3_arm("atmpoints", label_settings=ATM_POINTS),
+                     _longer_lr1e3_arm("atmpoints_trackonly", TRACK_ONLY_FLAGS, label_settings=ATM_POINTS))
 
 
 # cpu_curves with one frame of history for twice the steps (a study arm below)
@@ -239,6 +273,13 @@ PROFILES = {
         "", optimizer_lr=1e-3, scheduler_warmup_steps=40, scheduler_decay_steps=400))),
     # ... the same for 4x the steps (3.6 epochs of the 7042 frames): does more training get below zero motion?
     "cpu_track_lr1e3_steps1600": TRACK_LR1E3_STEPS1600,
+    # ... and on top of it: the track loss alone, ATM's random points, both (and stage 2 on each)
+    **{arm.name: arm for arm in LONGER_LR1E3_ARMS},
+    **{guided.name: guided for guided in map(_guided_on, LONGER_LR1E3_ARMS)},
+    # ... the track loss alone for twice the steps (7 epochs of the videos): does motion keep coming?
+    "cpu_track_lr1e3_steps3200_trackonly": _stage1_arm("lr1e3_steps3200_trackonly", track_steps=3200, track_flags=(
+        *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=320, scheduler_decay_steps=3200),
+        *TRACK_ONLY_FLAGS)),
     # ... the simulator's exact tracks instead of LK's: how much of stage 1's error the labels cause
     "cpu_track_sim": _stage1_arm("sim", tracker="sim"),
     "paper": Profile(
@@ -462,6 +503,7 @@ class Grid:
         changes = added_flags(profile.track_flags, source.track_flags)
         if profile.tracker != source.tracker:
             changes.append(f"labels {source.tracker} -> {profile.tracker}")
+        changes += [f"labels {key}={value:g}" for key, value in profile.label_settings]
         if profile.track_steps != source.track_steps:
             changes.append(f"track steps {source.track_steps} -> {profile.track_steps}")
         record = {
@@ -483,16 +525,15 @@ class Grid:
         root = self.work / f"{suite.name}_{profile.stage1_name}" / "data"
         name, tasks = suite.name, profile.tasks_of(suite)
         demos, videos = root / f"{name}_demos", root / f"{name}_videos"
-        labels = "tracks" if profile.tracker == "lk" else f"tracks_{profile.tracker}"  # LK's folder kept its old name
-        labelled = root / f"{name}_videos_{labels}"
+        labelled = root / f"{name}_videos_{profile.labels}"
         with _exclusive(root):
             if not (demos / "meta" / "info.json").is_file() or not (videos / "meta" / "info.json").is_file():
                 self.log(f"[grid] recording {suite.name} ({len(tasks)} tasks) into {root}")
                 suite.record(root, name, tasks, profile)
             if not (labelled / "meta" / "info.json").is_file():
-                self.log(f"[grid] labelling tracks ({profile.tracker}) into {labelled}")
-                annotate_dataset(f"local/{name}_videos", videos, labelled,
-                                 config=TrackLabelConfig(backend=profile.tracker))  # fmt: skip
+                self.log(f"[grid] labelling tracks ({profile.tracker}, {dict(profile.label_settings)}) into {labelled}")
+                config = TrackLabelConfig(backend=profile.tracker, **dict(profile.label_settings))
+                annotate_dataset(f"local/{name}_videos", videos, labelled, config=config)
         return demos, labelled
 
     def heldout_videos(self, suite: Suite, profile: Profile) -> Path:

@@ -295,9 +295,9 @@ def _stage1_moving(chosen: list[dict], columns: list[str], unchanged: dict, base
     out = [f"On the moving point-steps only (the truth over {threshold:g} px from the query; zero motion's error "
            "there is the true displacement): the same models, changes and pairings.", "",
            "| preset | change | " + " | ".join(f"{c}: moving share, mean (zero motion)" for c in columns)
-           + " | all: median / p90 (zero motion) | the change: moving mean px - unchanged | the preset: moving "
-           "mean px - baseline with the same change |",
-           "|---|---|" + "---|" * (len(columns) + 3)]  # fmt: skip
+           + " | all: median / p90 (zero motion) | grid: frame spread / motion px | the change: moving mean px - "
+           "unchanged | the preset: moving mean px - baseline with the same change |",
+           "|---|---|" + "---|" * (len(columns) + 4)]  # fmt: skip
     for m in scored:
         error, every = m["track_error"], m["track_error"]["all"]
         values = [f"{100 * error[c]['moving_fraction']:.0f}%, {error[c]['moving_mean_px']:.2f} "
@@ -306,8 +306,17 @@ def _stage1_moving(chosen: list[dict], columns: list[str], unchanged: dict, base
         out.append(f"| {m['preset']} | {_change_label(m)} | " + " | ".join(values)
                    + f" | {every['moving_median_px']:.2f} / {every['moving_p90_px']:.2f} "
                    f"({every['moving_zero_motion_median_px']:.2f} / {every['moving_zero_motion_p90_px']:.2f}) | "
+                   + _grid_spread(every) + " | "
                    + " | ".join(_pairings(m, unchanged, baseline, "per_episode_moving_mean_px")) + " |")  # fmt: skip
-    return [*out, ""]
+    return [*out, "", "Grid: the tracks a `mate` policy's query grid gets, the mean distance between those from two frames "
+            "of one held-out video (frame spread: what a guided policy can read; 0 when the tracks ignore the frame) "
+            "and from the queries (motion); '-' for records made before it was measured.", ""]
+
+
+def _grid_spread(error: dict) -> str:
+    if "grid_frame_spread_px" not in error:
+        return "-"
+    return f"{error['grid_frame_spread_px']:.2f} / {error['grid_motion_px']:.2f}"
 
 
 def _change_label(model: dict) -> str:

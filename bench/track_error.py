@@ -16,7 +16,8 @@ TRACK_ERROR_FILE = "track_error.json"  # in the trajectory model's folder, with 
 SUMMARY_KEYS = ("median_px", "p90_px", "mean_px", "zero_motion_median_px", "zero_motion_p90_px",
                 "zero_motion_mean_px", "n_errors", "per_episode_mean_px", "moving_min_px", "moving_fraction",
                 "moving_median_px", "moving_p90_px", "moving_mean_px", "moving_zero_motion_median_px",
-                "moving_zero_motion_p90_px", "moving_zero_motion_mean_px", "per_episode_moving_mean_px")
+                "moving_zero_motion_p90_px", "moving_zero_motion_mean_px", "per_episode_moving_mean_px",
+                "grid_frame_spread_px", "grid_motion_px")
 
 
 def cell_summary(path: Path) -> dict:

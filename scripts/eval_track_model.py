@@ -9,7 +9,9 @@ Every ``--window_stride`` frames the model is queried with ground-truth points v
 predicted tracks are compared with the truth over its horizon where the points are truly visible. Prints,
 per camera, the median / p90 / mean pixel error beside the same for zero motion (every point staying at its
 query: what a model that learned no motion scores), and the mean over the moving point-steps only (the truth
-over 2 px from the query; their share of all), and writes everything, with the median error per horizon
+over 2 px from the query; their share of all), how far the tracks a policy's query grid gets from one frame
+lie from those of another frame of the same video (grid spread: 0 for a model whose tracks ignore the frame),
+and writes everything, with the median error per horizon
 step, to the JSON file. ``--plot`` draws true and predicted tracks on frames of one held-out video.
 """
 
@@ -83,7 +85,7 @@ def main() -> None:
     columns = {"median px": "median_px", "p90 px": "p90_px", "mean px": "mean_px",
                "0-motion med": "zero_motion_median_px", "0-motion p90": "zero_motion_p90_px",
                "moving share": "moving_fraction", "moving mean": "moving_mean_px",
-               "0-motion mov.": "moving_zero_motion_mean_px"}  # fmt: skip
+               "0-motion mov.": "moving_zero_motion_mean_px", "grid spread": "grid_frame_spread_px"}  # fmt: skip
     print(f"{'camera':<10}{'size':>10}" + "".join(f"{name:>14}" for name in columns) + f"{'n':>10}")
     for camera, row in accuracy.items():
         size = "x".join(map(str, row["image_size"])) if camera != "all" and row["image_size"] else ""

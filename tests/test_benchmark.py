@@ -99,6 +99,15 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     assert "| mate | `optimizer_lr=0.001`, `labels lk -> sim` | 2 |" in report
     with pytest.raises(ValueError, match="track_arm"):  # sim-labelled models must not overwrite the LK ones
         replace(arm, track_arm="")
+    # an arm on LK labels with other settings (which points the pool keeps): labels and models of its own
+    points = replace(toy, name="toy_points", stage1_from="toy", track_arm="points",
+                     label_settings=(("n_random_queries", 16), ("min_motion", 0.05)))  # fmt: skip
+    record = grid.run_track_model("metaworld", points, "mate")
+    assert record["changes"] == ["labels n_random_queries=16", "labels min_motion=0.05"]
+    assert Path(record["track_error"]["file"]).parent.name == "mate_points"
+    assert (labels.parent / "metaworld_videos_tracks_n_random_queries16_min_motion0.05" / "meta" / "info.json").is_file()
+    with pytest.raises(ValueError, match="track_arm"):
+        replace(points, track_arm="")
 
     # the cell's policy, rolled out with its predicted tracks drawn: one video per camera and episode
     policy = tmp_path / "work" / "metaworld_toy" / "cells" / "mate_seed0" / "train" / "checkpoints" / "last"
@@ -298,10 +307,13 @@ def test_stage1_table_pairs_each_model_with_its_reference_over_the_held_out_vide
 def test_stage1_table_on_moving_points_pairs_the_moving_means():
     baseline = track_model_record("baseline", "", [2.0, 3.0], moving=[5.0, 6.0])
     mate = track_model_record("mate", "", [2.0, 3.0], moving=[4.0, 5.0])  # the same overall, 1 px better moving
+    mate["track_error"]["all"].update(grid_frame_spread_px=0.25, grid_motion_px=1.5)
     report = render_report([], track_models=[mate, baseline])
     moving = report.split("On the moving point-steps only (the truth over 2 px")[1]
     row = next(line for line in moving.splitlines() if line.startswith("| mate | none |"))
-    assert "| 25%, 4.50 (4.50) |" in row and "| 4.00 / 6.00 (3.50 / 5.50) |" in row
+    assert "| 25%, 4.50 (4.50) |" in row and "| 4.00 / 6.00 (3.50 / 5.50) | 0.25 / 1.50 |" in row
+    assert "| 4.00 / 6.00 (3.50 / 5.50) | - |" in next(line for line in moving.splitlines()
+                                                      if line.startswith("| baseline | none |"))  # measured before it
     assert row.endswith("| -1.00 [-1.00, -1.00] (2 videos): lower; corner -1.00 [-1.00, -1.00] |")
     older = track_model_record("baseline", "", [2.0, 3.0])  # records from before the moving metric
     assert "On the moving point-steps" not in render_report([], track_models=[older])

@@ -77,6 +77,22 @@ def test_moving_points_are_scored_apart_from_the_static_ones():
     assert static.summary()["per_episode_moving_mean_px"] == {} and np.isnan(static.summary()["moving_mean_px"])
 
 
+def test_grid_spread_compares_frames_of_one_video_and_never_two_cameras():
+    """A guided policy can only read what changes with the frame: the distance between the grid's tracks from
+    two frames of a video, not between videos (task and scene differ) or cameras."""
+    front, side = TrackErrorTally(), TrackErrorTally()
+    for offset in (0.0, 2.0):  # video 0: two frames whose grid tracks lie 2 px apart
+        front.add_grid(np.full((3, 4, 2), [offset, 0.0]), episode=0)
+    front.add_grid(np.full((3, 4, 2), [0.0, 9.0]), episode=1)  # another video, alone: pairs with nothing
+    side.add_grid(np.full((3, 4, 2), [30.0, 0.0]), episode=0)
+    side.add_grid(np.full((3, 4, 2), [30.0, 0.0]), episode=0)
+    assert front.grid_spread()["grid_frame_spread_px"] == pytest.approx(2.0)
+    assert front.grid_spread()["grid_motion_px"] == pytest.approx((0 + 2 + 9) / 3)
+    both = front.merged(side).summary()
+    assert both["grid_frame_spread_px"] == pytest.approx(1.0)  # 2 px on the front video, 0 on the side one
+    assert np.isnan(TrackErrorTally().grid_spread()["grid_frame_spread_px"])
+
+
 def test_query_windows_pick_points_visible_at_the_start():
     visible = np.array([[1, 1, 0], [0, 0, 0], [0, 1, 1], [1, 0, 0]], bool)
     windows = query_windows(visible, 2, 1, np.random.default_rng(0))
@@ -121,6 +137,9 @@ def test_a_model_predicting_the_truth_scores_zero_and_an_offset_one_its_offset(t
     assert shifted["median_px"] == pytest.approx(5.0, abs=1e-3) and shifted["p90_px"] == pytest.approx(5.0, abs=1e-3)
     # 12-frame episodes: a window has at most 11 steps ahead inside its episode
     assert set(shifted["per_step_median_px"]) == set(range(1, 12)) and shifted["zero_motion_p90_px"] < 1e-4
+    # The policy's query grid moves by the same 5 px from every frame: motion, but nothing frame-specific to read.
+    assert shifted["grid_motion_px"] == pytest.approx(5.0, abs=1e-3)
+    assert shifted["grid_frame_spread_px"] == pytest.approx(0.0, abs=1e-3)
     with pytest.raises(ValueError, match="cameras.*no video for"):
         other = MATETrackPolicy(tiny_config(input_features=features(cameras=("side",), size=SIZE, pool=POOL)))
         evaluate_track_model(other, "local/heldout", root)

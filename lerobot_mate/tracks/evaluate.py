@@ -27,6 +27,7 @@ from lerobot_mate.tracks.backends import future_window_indices
 from lerobot_mate.tracks.config import TrackLabelConfig
 from lerobot_mate.tracks.draw import draw_tracks
 from lerobot_mate.tracks.lk import LKConfig, LKTracker
+from lerobot_mate.tracks.queries import double_grid
 
 if TYPE_CHECKING:
     from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
@@ -198,6 +199,10 @@ class TrackErrorTally:
     per_step: dict[int, list[np.ndarray]] = field(default_factory=dict)
     n_windows: int = 0
     episodes: list[int] = field(default_factory=list)  # the video of each window
+    # The model's tracks of the policy's query grid at each window's frame, as (T, G, 2) pixel offsets from the
+    # grid, and their video
+    grid_offsets: list[np.ndarray] = field(default_factory=list)
+    grid_episodes: list = field(default_factory=list)  # merged tallies key them by (tally, video)
 
     def add(self, steps: np.ndarray, error: np.ndarray, zero_motion: np.ndarray, visible: np.ndarray,
             episode: int = 0) -> None:  # fmt: skip
@@ -210,11 +215,42 @@ class TrackErrorTally:
         for row, step in enumerate(steps):
             self.per_step.setdefault(int(step), []).append(error[row][visible[row]])
 
+    def add_grid(self, offsets: np.ndarray, episode: int = 0) -> None:
+        """The model's tracks of the policy's query grid from one frame of video ``episode``: (T, G, 2) pixel
+        offsets from the grid points."""
+        self.grid_offsets.append(offsets)
+        self.grid_episodes.append(episode)
+
+    def grid_spread(self, seed: int = 0) -> dict[str, float]:
+        """How much the grid's predicted tracks depend on the frame, which is all a guided policy can read from
+        them: ``grid_frame_spread_px``, the mean distance (per point and horizon step) between the tracks
+        predicted from a frame and from another frame of the same video (a random pairing within each video:
+        same task and scene, so only the frame differs), and ``grid_motion_px``, their mean distance from the
+        queries (step 0 included). Zero motion scores 0 on both."""
+        by_episode: dict = {}
+        for episode, offsets in zip(self.grid_episodes, self.grid_offsets, strict=True):
+            by_episode.setdefault(episode, []).append(offsets)
+        rng = np.random.default_rng(seed)
+        spreads, motions = [], []
+        for windows in by_episode.values():
+            stacked = np.stack(windows)  # (W, T, G, 2)
+            motions.append(np.linalg.norm(stacked, axis=-1).ravel())
+            if len(windows) > 1:
+                # a random cyclic shift: every window is paired with another one of its video
+                other = (np.arange(len(windows)) + rng.integers(1, len(windows))) % len(windows)
+                spreads.append(np.linalg.norm(stacked - stacked[other], axis=-1).ravel())
+        return {
+            "grid_frame_spread_px": float(np.concatenate(spreads).mean()) if spreads else float("nan"),
+            "grid_motion_px": float(np.concatenate(motions).mean()) if motions else float("nan"),
+        }
+
     def merged(self, *others: TrackErrorTally) -> TrackErrorTally:
         total = TrackErrorTally()
-        for tally in (self, *others):
+        for index, tally in enumerate((self, *others)):
             total.errors += tally.errors
             total.zero_motion += tally.zero_motion
+            total.grid_offsets += tally.grid_offsets
+            total.grid_episodes += [(index, episode) for episode in tally.grid_episodes]  # cameras never pair
             for step, errors in tally.per_step.items():
                 total.per_step.setdefault(step, []).extend(errors)
             total.n_windows += tally.n_windows
@@ -236,7 +272,7 @@ class TrackErrorTally:
         (steps ahead -> median; step 0, the query, is not scored), ``per_episode_mean_px`` (video index -> mean),
         ``n_errors`` and ``n_windows``; ``moving_*``, ``moving_zero_motion_*``, ``moving_fraction`` and
         ``per_episode_moving_mean_px`` the same over the moving point-steps (truth over ``MOVING_MIN_PX`` from
-        the query)."""
+        the query); :meth:`grid_spread`'s two keys."""
         n_errors = int(sum(map(len, self.errors)))
         masks = [motion > MOVING_MIN_PX for motion in self.zero_motion]
         moving = [errors[mask] for errors, mask in zip(self.errors, masks, strict=True)]
@@ -254,6 +290,7 @@ class TrackErrorTally:
             **_percentiles(moving, "moving_"),
             **_percentiles(moving_truth, "moving_zero_motion_"),
             "per_episode_moving_mean_px": self.per_episode_mean(moving),
+            **self.grid_spread(),
         }
 
 
@@ -267,6 +304,7 @@ def evaluate_track_model(
     seed: int = 0,
     batch_size: int = 32,
     video_backend: str | None = None,
+    query_grid: int = 4,
 ) -> dict[str, dict]:
     """A trained trajectory model's track error on videos recorded with ground truth (held-out ones: the
     model never saw them), per camera the model was trained on and over all of them.
@@ -274,7 +312,9 @@ def evaluate_track_model(
     For every window (``window_stride`` frames apart) the model sees the frame, the episode's task string and
     up to ``max_points_per_window`` (default: the model's ``num_track_points``) ground-truth points visible
     there, and predicts their tracks over its horizon T; scored at steps 1..T-1 inside the episode where the
-    point is truly visible, in pixels of the stored video.
+    point is truly visible, in pixels of the stored video. From the same frames the model also predicts the tracks
+    of the double grid a ``mate`` policy queries (``query_grid``, the policy's default 4), for
+    :meth:`TrackErrorTally.grid_spread`.
 
     Returns:
         ``{camera or "all": {...}}``: :meth:`TrackErrorTally.summary` plus ``image_size`` (height, width).
@@ -306,6 +346,9 @@ def evaluate_track_model(
                 stay = np.broadcast_to(xy[start, ids], tracks.shape)
                 _, zero_motion, _ = window_errors(stay, xy, visible, start, ids, frames.shape[1:3])
                 tally.add(steps, error, zero_motion, truth_visible, episode=episode_index)
+            starts = [start for start, _ in windows]
+            for offsets in predict_grid_offsets(policy, frames, starts, task, query_grid, batch_size):
+                tally.add_grid(offsets, episode=episode_index)
     results = {}
     for video_key, tally in tallies.items():
         results[camera_name(video_key)] = {"image_size": image_sizes.get(video_key), **tally.summary()}
@@ -339,6 +382,19 @@ def predict_windows(
         tracks = tracks[:, 0].cpu().numpy()  # (B, T, n_points, 2)
         out += [window[:, : len(ids)] for window, (_, ids) in zip(tracks, chunk, strict=True)]
     return out
+
+
+def predict_grid_offsets(
+    policy: MATETrackPolicy, frames: np.ndarray, starts: list[int], task: str, query_grid: int, batch_size: int = 32
+) -> list[np.ndarray]:
+    """The model's tracks of the double grid (``query_grid``) from each frame ``frames[start]``, as (T, G, 2)
+    offsets from the grid in pixels."""
+    grid = double_grid(query_grid)
+    grid_windows = [(start, np.arange(len(grid))) for start in starts]
+    tracks = predict_windows(policy, frames, np.broadcast_to(grid, (len(frames), *grid.shape)), grid_windows, task,
+                             len(grid), batch_size)  # fmt: skip
+    height, width = frames.shape[1:3]
+    return [(window - grid) * [width, height] for window in tracks]
 
 
 def draw_predicted_vs_true(
