@@ -276,10 +276,6 @@ PROFILES = {
     # ... and on top of it: the track loss alone, ATM's random points, both (and stage 2 on each)
     **{arm.name: arm for arm in LONGER_LR1E3_ARMS},
     **{guided.name: guided for guided in map(_guided_on, LONGER_LR1E3_ARMS)},
-    # ... the track loss alone for twice the steps (7 epochs of the videos): does motion keep coming?
-    "cpu_track_lr1e3_steps3200_trackonly": _stage1_arm("lr1e3_steps3200_trackonly", track_steps=3200, track_flags=(
-        *CPU.track_flags, *_flags("", optimizer_lr=1e-3, scheduler_warmup_steps=320, scheduler_decay_steps=3200),
-        *TRACK_ONLY_FLAGS)),
     # ... the simulator's exact tracks instead of LK's: how much of stage 1's error the labels cause
     "cpu_track_sim": _stage1_arm("sim", tracker="sim"),
     "paper": Profile(
