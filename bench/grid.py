@@ -102,6 +102,10 @@ class Profile:
         settings = "".join(f"_{key}{value:g}" for key, value in self.label_settings)
         return ("tracks" if self.tracker == "lk" else f"tracks_{self.tracker}") + settings
 
+    def label_changes(self, reference: "Profile") -> list[str]:
+        """The label settings this profile adds to ``reference``'s, as the reports name them."""
+        return [f"labels {key}={value:g}" for key, value in self.label_settings if (key, value) not in reference.label_settings]
+
     @property
     def stage1_name(self) -> str:
         """The profile whose data folder and trajectory models this one uses."""
@@ -114,8 +118,7 @@ class Profile:
 
 # What a stage-2 run depends on: profiles equal in these train the same policies
 TRAINING_FIELDS = ("n_demos", "n_videos", "image_size", "stage1_name", "track_arm", "tracker", "label_settings",
-                   "track_steps",
-                   "track_flags", "policy_steps", "batch_size", "policy_flags", "act_flags", "diffusion_flags", "tasks")
+                   "track_steps", "track_flags", "policy_steps", "batch_size", "policy_flags", "act_flags", "diffusion_flags", "tasks")
 
 
 def _flags(prefix: str, **values) -> tuple[str, ...]:
@@ -499,7 +502,7 @@ class Grid:
         changes = added_flags(profile.track_flags, source.track_flags)
         if profile.tracker != source.tracker:
             changes.append(f"labels {source.tracker} -> {profile.tracker}")
-        changes += [f"labels {key}={value:g}" for key, value in profile.label_settings]
+        changes += profile.label_changes(source)
         if profile.track_steps != source.track_steps:
             changes.append(f"track steps {source.track_steps} -> {profile.track_steps}")
         record = {

@@ -366,7 +366,7 @@ def _arm_change(arm: str, reference: str) -> str:
     extra = [*added_flags(a.policy_flags, r.policy_flags),
              *(f"{flag} (stage 1)" for flag in added_flags(a.track_flags, r.track_flags)),
              *([f"stage-1 steps {r.track_steps} -> {a.track_steps}"] if a.track_steps != r.track_steps else []),
-             *(f"labels {key}={value:g}" for key, value in a.label_settings if (key, value) not in r.label_settings),
+             *a.label_changes(r),
              *([f"steps {r.policy_steps} -> {a.policy_steps}"] if a.policy_steps != r.policy_steps else []),
              *(f"{flag} (evaluation only)" for flag in added_flags(a.eval_policy_flags, r.eval_policy_flags))]
     return f"`{arm}`: " + ", ".join(f"`{flag}`" for flag in extra)
