@@ -15,6 +15,8 @@ claimed side of 0, "reversed" when it lies on the other side, "not resolved" whe
 
     python -m bench.stats --cells benchmarks/cells   # the power note of RESULTS.md
     python -m bench.stats --compare A.json B.json    # two cells (or curve points) paired: A - B, its interval
+    python -m bench.stats --compare A0 B0 --compare A1 B1   # one pair per training seed: A - B over the seeds
+    python -m bench.stats --pool S0.json S1.json S2.json     # one variant's cells, a seed each: the average
 """
 
 import argparse
@@ -146,15 +148,39 @@ def compare(x_a: np.ndarray, x_b: np.ndarray, op: str, paired: bool, rng: np.ran
 def compare_cells(a: dict, b: dict) -> Comparison:
     """The paired difference a - b of two cells' (or curve points') task averages, e.g. one policy under two
     evaluation settings; both must hold per-episode results of the same tasks on the same env seeds."""
-    tasks = sorted(a.get("per_episode") or {})
-    if not tasks or tasks != sorted(b.get("per_episode") or {}):
-        raise ValueError(f"the two cells must both have per_episode results of the same tasks, got {tasks} and "
-                         f"{sorted(b.get('per_episode') or {})}")  # fmt: skip
-    differ = [t for t in tasks if a["per_episode"][t]["seeds"] != b["per_episode"][t]["seeds"]]
-    if differ:
-        raise ValueError(f"the two cells were evaluated on different env seeds for {differ}: they cannot be paired")
-    x_a, x_b = (np.asarray([[c["per_episode"][t]["success"] for t in tasks]], dtype=float) for c in (a, b))
+    return compare_cell_pairs([(a, b)])
+
+
+def compare_cell_pairs(pairs: list[tuple[dict, dict]]) -> Comparison:
+    """The paired difference a - b over several training seeds, one (a, b) pair of cells per seed: the seeds are
+    drawn, then the episodes within each, for both rows together. Every pair must hold per-episode results of the
+    same tasks on the same env seeds, with one episode count for all."""
+    tasks = sorted(pairs[0][0].get("per_episode") or {})
+    for a, b in pairs:
+        if not tasks or sorted(a.get("per_episode") or {}) != tasks or sorted(b.get("per_episode") or {}) != tasks:
+            raise ValueError(f"the cells must all have per_episode results of the same tasks, got "
+                             f"{sorted(a.get('per_episode') or {})} and {sorted(b.get('per_episode') or {})}")  # fmt: skip
+        differ = [t for t in tasks if a["per_episode"][t]["seeds"] != b["per_episode"][t]["seeds"]]
+        if differ:
+            raise ValueError(f"the cells {_cell_name(a)} and {_cell_name(b)} were evaluated on different env seeds "
+                             f"for {differ}: they cannot be paired")  # fmt: skip
+    x_a, x_b = (success_array([pair[side] for pair in pairs], tasks) for side in (0, 1))
     return compare(x_a, x_b, ">", paired=True)
+
+
+def pool_cells(cells: list[dict]) -> Estimate:
+    """One variant's task average over its cells, one per training seed (which may come from different
+    evaluation profiles of the same episodes), with the hierarchical-bootstrap interval over seeds and episodes."""
+    tasks = sorted(cells[0]["per_task_success"])
+    for cell in cells:
+        if sorted(cell["per_task_success"]) != tasks:
+            raise ValueError(f"the cell {_cell_name(cell)} covers the tasks {sorted(cell['per_task_success'])}, "
+                             f"not {tasks}: cells pooled over seeds must cover the same tasks")  # fmt: skip
+    return estimate(success_array(cells, tasks))[1]
+
+
+def _cell_name(cell: dict) -> str:
+    return f"{cell.get('variant')!r} (seed {cell.get('seed')})"
 
 
 # Power: how many seeds x episodes resolve a gap
@@ -220,17 +246,28 @@ def main() -> None:
     parser.add_argument("--cells", default="benchmarks/cells")
     parser.add_argument("--suite", default="metaworld")
     parser.add_argument("--tasks", type=int, default=5)
-    parser.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"),
-                        help="two cell (or curve-point) JSONs of the same tasks and env seeds: the paired A - B")
+    parser.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"), action="append",
+                        help="two cell (or curve-point) JSONs of the same tasks and env seeds: the paired A - B; "
+                             "repeat it, one pair per training seed, for the difference over the seeds")  # fmt: skip
+    parser.add_argument("--pool", nargs="+", type=Path, metavar="CELL",
+                        help="one variant's cell JSONs, one per training seed: their average with its interval")
     args = parser.parse_args()
+    if args.pool:
+        cells = [json.loads(path.read_text()) for path in args.pool]
+        print(f"{cells[0]['variant']}: {pool_cells(cells)} ({len(cells)} seed(s), "
+              f"{cells[0]['eval_episodes_per_task']} episodes per task)")  # fmt: skip
+        return
     if args.compare:
-        a, b = (json.loads(path.read_text()) for path in args.compare)
-        result = compare_cells(a, b)
-        same = sum(x == y for t in a["per_episode"]
+        pairs = [tuple(json.loads(path.read_text()) for path in pair) for pair in args.compare]
+        result = compare_cell_pairs(pairs)
+        same = sum(x == y for a, b in pairs for t in a["per_episode"]
                    for x, y in zip(a["per_episode"][t]["success"], b["per_episode"][t]["success"]))  # fmt: skip
-        print(f"A {a['success']:.1f}, B {b['success']:.1f}: A - B = {result.difference} points ({result.episodes} "
-              f"episodes per task, paired), {'not resolved' if result.verdict == 'not resolved' else 'resolved'}; "
-              f"{same} episodes end alike")  # fmt: skip
+        total = sum(len(a["per_episode"][t]["success"]) for a, _ in pairs for t in a["per_episode"])
+        mean_a, mean_b = (float(np.mean([pair[side]["success"] for pair in pairs])) for side in (0, 1))
+        print(f"A {mean_a:.1f}, B {mean_b:.1f}: A - B = {result.difference} points ({len(pairs)} seed(s), "
+              f"{result.episodes} episodes per task, paired), "
+              f"{'not resolved' if result.verdict == 'not resolved' else 'resolved'}; "
+              f"{same} of {total} episodes end alike")  # fmt: skip
         return
     spread = spread_from_cells([c for c in load_cells(args.cells) if c["suite"] == args.suite])
     print(f"seed sd {100 * spread.seed_sd:.1f} points, episode p(1-p) {spread.episode_var:.3f}, "

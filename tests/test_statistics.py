@@ -108,6 +108,36 @@ def test_two_cells_compare_paired_on_their_episodes_and_unpairable_ones_are_refu
         stats.compare_cells(a, elsewhere)
 
 
+def test_cell_pairs_of_several_seeds_pool_into_one_paired_difference():
+    """Per-seed pairs (a user's `--compare A0 B0 --compare A1 B1`): a +6 seed and a -2 seed pool to +2, which the
+    seed spread leaves unresolved though the +6 seed alone holds; pairs of other episode counts are refused."""
+    base = np.zeros((2, 50), dtype=bool)
+    base[:, :25] = True
+    ahead, behind = base.copy(), base.copy()
+    ahead[:, 25:28] = True
+    behind[:, 24] = False
+    seed0 = (paired_cell("mate", 0, ahead), paired_cell("baseline", 0, base))
+    seed1 = (paired_cell("mate", 1, behind), paired_cell("baseline", 1, base))
+    assert stats.compare_cell_pairs([seed0]).verdict == "holds"
+    pooled = stats.compare_cell_pairs([seed0, seed1])
+    assert pooled.difference.mean == pytest.approx(2.0) and pooled.seeds == 2 and pooled.verdict == "not resolved"
+    shorter = tuple(paired_cell(v, 1, base[:, :20]) for v in ("mate", "baseline"))
+    with pytest.raises(ValueError, match="differ in episodes per task"):
+        stats.compare_cell_pairs([seed0, shorter])
+
+
+def test_cells_of_one_variant_pool_over_seeds_and_other_tasks_are_refused():
+    """`--pool S0 S1`: seeds at 50% and 70% average 60% with an interval spanning the seed spread."""
+    half, more = np.zeros((2, 50), dtype=bool), np.zeros((2, 50), dtype=bool)
+    half[:, :25], more[:, :35] = True, True
+    pooled = stats.pool_cells([paired_cell("bc", 0, half), paired_cell("bc", 1, more)])
+    assert pooled.mean == pytest.approx(60.0) and pooled.low < 55 and pooled.high > 65
+    other = paired_cell("bc", 2, half)
+    other["per_task_success"] = {"reach-v3": 50.0, TASKS[1]: 50.0}
+    with pytest.raises(ValueError, match=r"'bc' \(seed 2\) covers the tasks"):
+        stats.pool_cells([paired_cell("bc", 0, half), other])
+
+
 def test_report_prints_paired_verdicts_with_intervals_from_per_episode_cells():
     easy = np.zeros((2, 50), dtype=bool)
     easy[:, :30] = True
