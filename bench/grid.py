@@ -263,6 +263,14 @@ PROFILES = {
                                                     policy_flags=_set_flags(HISTORY1.policy_flags, chunk_size=10,
                                                                             n_action_steps=1,
                                                                             temporal_ensemble_coeff=0.01)),
+    # The ResNet-18 image encoder (LeRobot's ACT and Diffusion Policy read their cameras through this trunk)
+    # instead of ATM's patch encoder, at the same 8 px token stride; evaluated at the full budget.
+    "cpu_curves_resnet18": replace(CURVES, name="cpu_curves_resnet18", curve_steps=(CURVES.policy_steps,),
+                                   policy_flags=(*CURVES.policy_flags, *_flags("", image_encoder="resnet18"))),
+    # No random-shift augmentation of the policy's frames: the corner camera is fixed, so where the object lies
+    # in its image is where it lies on the table, which a shift of up to 4 of 64 px blurs.
+    "cpu_curves_noshift": replace(CURVES, name="cpu_curves_noshift", curve_steps=(CURVES.policy_steps,),
+                                  policy_flags=(*CURVES.policy_flags, *_flags("", augment_shift=0))),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,

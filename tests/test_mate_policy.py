@@ -243,6 +243,27 @@ def test_n_image_steps_and_stem_channels_are_checked():
         MATEPolicy(config)
 
 
+def test_resnet18_image_encoder_trains_and_acts_with_one_token_per_patch(tmp_path):
+    policy = make_policy(save_track_model(tmp_path / "track"), image_encoder="resnet18")
+    encoder = policy.model.image_encoders[0]
+    assert encoder(torch.rand(1, 3, 32, 32)).shape == (1, POLICY["spatial_dim"], 4, 4)  # 32 px / 8 px patches
+    policy.train()
+    loss, _ = policy(training_batch(policy))
+    loss.backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in encoder.trunk.parameters())
+    policy.eval()
+    assert policy.select_action(observation(policy)).shape == (1, 2)
+
+
+def test_image_encoder_and_its_patch_size_are_checked():
+    with pytest.raises(ValueError, match="image_encoder"):
+        MATEConfig(image_encoder="vit")
+    with pytest.raises(ValueError, match="patch_size"):
+        MATEConfig(image_encoder="resnet18", image_size=64, patch_size=12)
+    with pytest.raises(ValueError, match="patch_size"):
+        MATEConfig(image_encoder="resnet18", image_size=48, patch_size=32)
+
+
 def test_default_config_builds_but_training_without_track_model_is_a_clear_error():
     inputs, outputs = policy_features()
     policy = MATEPolicy(MATEConfig(device="cpu", input_features=inputs, output_features=outputs))

@@ -12,6 +12,9 @@ from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.mate_track.configuration_mate_track import TrackTransformerConfig
 from lerobot_mate.policies.training_presets import AdamWCosinePreset
 
+# The strides of ResNet-18's four stages: the token grids the ``resnet18`` image encoder can give.
+RESNET_STRIDES = (4, 8, 16, 32)
+
 
 @PreTrainedConfig.register_subclass("mate")
 @dataclass
@@ -76,7 +79,13 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             per-step cost on a CPU: k = 4 cut a MetaWorld evaluation by a quarter with the same success
             (``benchmarks/MEASUREMENTS.md``). 1 (ATM): every step. Training is unaffected.
         image_size: frames are resized to this square size by the pre-processor.
-        patch_size: image patch size of the per-camera patch encoder.
+        image_encoder: the per-camera image encoder; each gives one token per ``patch_size`` patch.
+            ``"patch"`` (ATM's): a 7x7 stride-2 convolution stem, then a patch projection. ``"resnet18"``:
+            torchvision's ResNet-18 trunk (randomly initialised, GroupNorm for BatchNorm), cut after the stage
+            of stride ``patch_size`` (4, 8, 16 or 32), then a 1x1 projection; LeRobot's ACT and Diffusion
+            Policy read their cameras through this trunk. At 64 px with ``patch_size=8`` it costs about 2.5x the
+            patch encoder's forward and backward pass.
+        patch_size: image patch size of the per-camera image encoder.
         stem_channels: channels of the patch encoder's 7x7 convolution stem (ATM: 64; a multiple of 8). Its
             forward and backward pass are most of a training step on a CPU: 32 halves the step at 64 px.
         spatial_dim, spatial_depth, spatial_heads, spatial_dim_head, spatial_ffn_dim: spatial transformer.
@@ -108,6 +117,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     track_update_every: int = 1
 
     image_size: int = 128
+    image_encoder: str = "patch"
     patch_size: int = 16
     stem_channels: int = 64
     spatial_dim: int = 128
@@ -160,6 +170,13 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             raise ValueError(f"`track_update_every` must be >= 1 (1: every step), got {self.track_update_every}.")
         if self.n_obs_steps < 1:
             raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")
+        if self.image_encoder not in ("patch", "resnet18"):
+            raise ValueError(f"`image_encoder` must be 'patch' or 'resnet18', got {self.image_encoder!r}.")
+        if self.image_encoder == "resnet18" and (self.patch_size not in RESNET_STRIDES or self.image_size % self.patch_size):
+            raise ValueError(
+                f"`image_encoder`='resnet18' gives one token per stride of one of its stages: `patch_size` must be "
+                f"one of {RESNET_STRIDES} and divide `image_size` ({self.image_size}), got {self.patch_size}."
+            )
         if self.stem_channels < 8 or self.stem_channels % 8:
             raise ValueError(
                 f"`stem_channels` must be a positive multiple of 8 (GroupNorm's 8 groups), got {self.stem_channels}."

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+import torchvision
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
@@ -17,7 +18,7 @@ from torch import Tensor, nn
 
 from lerobot_mate.augment import random_shift
 from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
-from lerobot_mate.policies.mate.configuration_mate import MATEConfig
+from lerobot_mate.policies.mate.configuration_mate import RESNET_STRIDES, MATEConfig
 from lerobot_mate.policies.mate.track_guidance import build_track_guidance, window_frame_keys
 from lerobot_mate.policies.mate_track.modeling_mate_track import WeightsFileErrors, check_task_strings, sincos_1d
 from lerobot_mate.processor_steps import check_policy_inputs
@@ -270,7 +271,9 @@ class MATEModel(nn.Module):
         self.chunk_size, self.action_dim = cfg.chunk_size, action_dim
         grid = cfg.image_size // cfg.patch_size
         self.image_encoders = nn.ModuleList(
-            PatchEncoder(cfg.patch_size, ds, cfg.stem_channels) for _ in range(num_cameras)
+            PatchEncoder(cfg.patch_size, ds, cfg.stem_channels) if cfg.image_encoder == "patch"
+            else ResNetEncoder(cfg.patch_size, ds)
+            for _ in range(num_cameras)
         )
         self.image_pos = nn.Parameter(torch.randn(1, num_cameras * grid * grid, ds) * 0.02)
         self.spatial_cls = nn.Parameter(torch.zeros(1, 1, ds))
@@ -361,6 +364,28 @@ class PatchEncoder(nn.Module):
 
     def forward(self, images: Tensor) -> Tensor:
         return self.proj(self.stem(images))  # (M, d, S / p, S / p)
+
+
+class ResNetEncoder(nn.Module):
+    """torchvision's ResNet-18 trunk, randomly initialised, cut after the stage of stride ``patch_size``, then a
+    1x1 projection: one token per ``patch_size`` patch, as :class:`PatchEncoder` gives.
+
+    GroupNorm (16 channels a group, as LeRobot's Diffusion Policy uses) replaces BatchNorm, whose statistics
+    are unreliable with ~10 demos and small batches; the weights start random (nothing is downloaded).
+    """
+
+    def __init__(self, patch_size: int, dim: int):
+        super().__init__()
+        trunk = torchvision.models.resnet18(weights=None, norm_layer=lambda channels: nn.GroupNorm(channels // 16, channels))
+        stages = RESNET_STRIDES.index(patch_size) + 1
+        self.trunk = nn.Sequential(
+            trunk.conv1, trunk.bn1, trunk.relu, trunk.maxpool,
+            *[trunk.layer1, trunk.layer2, trunk.layer3, trunk.layer4][:stages],
+        )  # fmt: skip
+        self.proj = nn.Conv2d(64 * 2 ** (stages - 1), dim, 1)
+
+    def forward(self, images: Tensor) -> Tensor:
+        return self.proj(self.trunk(images))  # (M, d, S / p, S / p)
 
 
 def mlp(in_dim: int, hidden: int, layers: int, out_dim: int) -> nn.Sequential:
