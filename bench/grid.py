@@ -271,6 +271,9 @@ PROFILES = {
     # in its image is where it lies on the table, which a shift of up to 4 of 64 px blurs.
     "cpu_curves_noshift": replace(CURVES, name="cpu_curves_noshift", curve_steps=(CURVES.policy_steps,),
                                   policy_flags=(*CURVES.policy_flags, *_flags("", augment_shift=0))),
+    # ACT's L1 behaviour-cloning loss instead of ATM's MSE.
+    "cpu_curves_l1": replace(CURVES, name="cpu_curves_l1", curve_steps=(CURVES.policy_steps,),
+                             policy_flags=(*CURVES.policy_flags, *_flags("", action_loss="l1"))),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,

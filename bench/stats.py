@@ -240,8 +240,6 @@ def power_table(spread: Spread, tasks: int, seeds=(3, 5, 10, 20), episodes=(5, 2
 
 
 def main() -> None:
-    from bench.report import load_cells
-
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cells", default="benchmarks/cells")
     parser.add_argument("--suite", default="metaworld")
@@ -252,6 +250,15 @@ def main() -> None:
     parser.add_argument("--pool", nargs="+", type=Path, metavar="CELL",
                         help="one variant's cell JSONs, one per training seed: their average with its interval")
     args = parser.parse_args()
+    # A missing cell, or cells that cannot be paired or pooled: one line naming it (lerobot_mate's
+    # exit_on_bad_input would import torch, which the statistics do not need).
+    try:
+        _run(args)
+    except (FileNotFoundError, ValueError) as error:
+        raise SystemExit(f"error: {error}") from None
+
+
+def _run(args: argparse.Namespace) -> None:
     if args.pool:
         cells = [json.loads(path.read_text()) for path in args.pool]
         print(f"{cells[0]['variant']}: {pool_cells(cells)} ({len(cells)} seed(s), "
@@ -269,6 +276,8 @@ def main() -> None:
               f"{'not resolved' if result.verdict == 'not resolved' else 'resolved'}; "
               f"{same} of {total} episodes end alike")  # fmt: skip
         return
+    from bench.report import load_cells  # it imports torch (seconds), which --compare and --pool do not need
+
     spread = spread_from_cells([c for c in load_cells(args.cells) if c["suite"] == args.suite])
     print(f"seed sd {100 * spread.seed_sd:.1f} points, episode p(1-p) {spread.episode_var:.3f}, "
           f"pooled over {spread.groups} variant groups")  # fmt: skip

@@ -255,6 +255,21 @@ def test_resnet18_image_encoder_trains_and_acts_with_one_token_per_patch(tmp_pat
     assert policy.select_action(observation(policy)).shape == (1, 2)
 
 
+@pytest.mark.parametrize("action_loss", ["mse", "l1"])
+def test_action_loss_is_the_chosen_error_of_the_normalised_actions(action_loss):
+    policy = make_policy(None, action_loss=action_loss).eval()
+    head_out = policy.model.head[-1]
+    torch.nn.init.zeros_(head_out.weight)
+    torch.nn.init.zeros_(head_out.bias)  # every predicted action is 0, so the loss is the targets' own error
+    batch = training_batch(policy)
+    _, info = policy(batch)
+    target = batch[ACTION][:, -policy.config.n_obs_steps :]
+    expected = target.abs().mean() if action_loss == "l1" else (target**2).mean()
+    assert info["action_loss"] == pytest.approx(expected.item(), rel=1e-5)
+    with pytest.raises(ValueError, match="action_loss"):
+        MATEConfig(action_loss="huber")
+
+
 def test_image_encoder_and_its_patch_size_are_checked():
     with pytest.raises(ValueError, match="image_encoder"):
         MATEConfig(image_encoder="vit")

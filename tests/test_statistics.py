@@ -1,6 +1,10 @@
 """bench/stats.py: hierarchical-bootstrap intervals, paired verdicts with known answers, and the power estimate."""
 
+import json
 import re
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,6 +12,7 @@ import pytest
 from bench import stats
 from bench.report import execution_table, render_report
 
+REPO = Path(__file__).resolve().parents[1]
 TASKS = ["button-press-v3", "drawer-open-v3"]
 
 
@@ -136,6 +141,24 @@ def test_cells_of_one_variant_pool_over_seeds_and_other_tasks_are_refused():
     other["per_task_success"] = {"reach-v3": 50.0, TASKS[1]: 50.0}
     with pytest.raises(ValueError, match=r"'bc' \(seed 2\) covers the tasks"):
         stats.pool_cells([paired_cell("bc", 0, half), other])
+
+
+def test_stats_command_line_names_a_missing_cell_and_refuses_unpairable_ones_without_a_traceback(tmp_path):
+    """`python -m bench.stats --compare A B` as a user types it: a mistyped path or cells of other env seeds end
+    with one line that names the problem, not a traceback."""
+    half = np.zeros((2, 50), dtype=bool)
+    half[:, :25] = True
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps(paired_cell("mate", 0, half)))
+    elsewhere = paired_cell("baseline", 0, half)
+    elsewhere["per_episode"][TASKS[0]]["seeds"] = list(range(5000, 5050))
+    b.write_text(json.dumps(elsewhere))
+    stats_cli = [sys.executable, "-m", "bench.stats"]
+    for args, message in (([str(a), str(tmp_path / "typo.json")], "typo.json"), ([str(a), str(b)], "different env seeds")):
+        run = subprocess.run([*stats_cli, "--compare", *args], capture_output=True, text=True, cwd=REPO, check=False)
+        assert run.returncode != 0 and message in run.stderr and "Traceback" not in run.stderr, run.stderr
+    same = subprocess.run([*stats_cli, "--compare", str(a), str(a)], capture_output=True, text=True, cwd=REPO, check=True)
+    assert "A - B = 0.0 [0.0, 0.0] points" in same.stdout
 
 
 def test_report_prints_paired_verdicts_with_intervals_from_per_episode_cells():

@@ -91,6 +91,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
         spatial_dim, spatial_depth, spatial_heads, spatial_dim_head, spatial_ffn_dim: spatial transformer.
         temporal_dim, temporal_depth, temporal_heads, temporal_dim_head, temporal_ffn_dim: temporal one.
         head_hidden_dim, head_layers: the MLP action head.
+        action_loss: the behaviour-cloning loss on the normalised actions: ``"mse"`` (ATM's) or ``"l1"`` (ACT's).
         dropout: dropout in both transformers.
         moe: FFN of the policy transformers (default dense; the trajectory model has its own).
         augment_shift, augment_prob: random-shift augmentation of the policy's frames (not of the
@@ -132,6 +133,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     temporal_ffn_dim: int = 256
     head_hidden_dim: int = 1024
     head_layers: int = 2
+    action_loss: str = "mse"
     dropout: float = 0.1
     moe: MoEConfig = field(default_factory=lambda: MoEConfig(router="none"))
 
@@ -170,6 +172,8 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             raise ValueError(f"`track_update_every` must be >= 1 (1: every step), got {self.track_update_every}.")
         if self.n_obs_steps < 1:
             raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")
+        if self.action_loss not in ("mse", "l1"):
+            raise ValueError(f"`action_loss` must be 'mse' or 'l1', got {self.action_loss!r}.")
         if self.image_encoder not in ("patch", "resnet18"):
             raise ValueError(f"`image_encoder` must be 'patch' or 'resnet18', got {self.image_encoder!r}.")
         if self.image_encoder == "resnet18" and (self.patch_size not in RESNET_STRIDES or self.image_size % self.patch_size):

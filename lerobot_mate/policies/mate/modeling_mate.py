@@ -240,7 +240,8 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         # steps seen through the cameras are supervised.
         target = batch[ACTION].unfold(1, cfg.chunk_size, 1).transpose(-1, -2)[:, -h:]  # (B, H_i, C, A)
         valid = ~batch[f"{ACTION}_is_pad"].unfold(1, cfg.chunk_size, 1)[:, -h:]  # (B, H_i, C)
-        error = ((predicted - target) ** 2).mean(-1)
+        difference = predicted - target
+        error = (difference.abs() if cfg.action_loss == "l1" else difference**2).mean(-1)
         action_loss = (error * valid).sum() / valid.sum().clamp(min=1)
         routing = self.model.routing_summary()
         loss = action_loss + routing.aux_loss
