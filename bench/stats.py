@@ -248,7 +248,8 @@ def main() -> None:
                         help="two cell (or curve-point) JSONs of the same tasks and env seeds: the paired A - B; "
                              "repeat it, one pair per training seed, for the difference over the seeds")  # fmt: skip
     parser.add_argument("--pool", nargs="+", type=Path, metavar="CELL",
-                        help="one variant's cell JSONs, one per training seed: their average with its interval")
+                        help="one variant's cell (or curve-point) JSONs, one per training seed: their average with its "
+                             "interval")  # fmt: skip
     args = parser.parse_args()
     # A missing cell, or cells that cannot be paired or pooled: one line naming it (lerobot_mate's
     # exit_on_bad_input would import torch, which the statistics do not need).
@@ -262,7 +263,7 @@ def _run(args: argparse.Namespace) -> None:
     if args.pool:
         cells = [json.loads(path.read_text()) for path in args.pool]
         print(f"{cells[0]['variant']}: {pool_cells(cells)} ({len(cells)} seed(s), "
-              f"{cells[0]['eval_episodes_per_task']} episodes per task)")  # fmt: skip
+              f"{cells[0]['eval_seeds']['count']} episodes per task)")  # fmt: skip
         return
     if args.compare:
         pairs = [tuple(json.loads(path.read_text()) for path in pair) for pair in args.compare]

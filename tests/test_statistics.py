@@ -145,7 +145,7 @@ def test_cells_of_one_variant_pool_over_seeds_and_other_tasks_are_refused():
 
 def test_stats_command_line_names_a_missing_cell_and_refuses_unpairable_ones_without_a_traceback(tmp_path):
     """`python -m bench.stats --compare A B` as a user types it: a mistyped path or cells of other env seeds end
-    with one line that names the problem, not a traceback."""
+    with one line that names the problem, not a traceback; `--pool` reads curve points as well as cells."""
     half = np.zeros((2, 50), dtype=bool)
     half[:, :25] = True
     a, b = tmp_path / "a.json", tmp_path / "b.json"
@@ -159,6 +159,11 @@ def test_stats_command_line_names_a_missing_cell_and_refuses_unpairable_ones_wit
         assert run.returncode != 0 and message in run.stderr and "Traceback" not in run.stderr, run.stderr
     same = subprocess.run([*stats_cli, "--compare", str(a), str(a)], capture_output=True, text=True, cwd=REPO, check=True)
     assert "A - B = 0.0 [0.0, 0.0] points" in same.stdout
+    point = paired_cell("bc", 0, half)  # a learning-curve point: the keys of a cell but its episode count's
+    del point["eval_episodes_per_task"]
+    a.write_text(json.dumps(point))
+    pooled = subprocess.run([*stats_cli, "--pool", str(a)], capture_output=True, text=True, cwd=REPO, check=True)
+    assert pooled.stdout.startswith("bc: 50.0 [") and "(1 seed(s), 50 episodes per task)" in pooled.stdout
 
 
 def test_report_prints_paired_verdicts_with_intervals_from_per_episode_cells():
