@@ -83,8 +83,8 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             ``"patch"`` (ATM's): a 7x7 stride-2 convolution stem, then a patch projection. ``"resnet18"``:
             torchvision's ResNet-18 trunk (randomly initialised, GroupNorm for BatchNorm), cut after the stage
             of stride ``patch_size`` (4, 8, 16 or 32), then a 1x1 projection; LeRobot's ACT and Diffusion
-            Policy read their cameras through this trunk. At 64 px with ``patch_size=8`` it costs about 2.5x the
-            patch encoder's forward and backward pass.
+            Policy read their cameras through this trunk. At 64 px with ``patch_size=8`` its forward and backward
+            pass cost 2.7x the patch encoder's (one thread).
         patch_size: image patch size of the per-camera image encoder.
         stem_channels: channels of the patch encoder's 7x7 convolution stem (ATM: 64; a multiple of 8). Its
             forward and backward pass are most of a training step on a CPU: 32 halves the step at 64 px.
