@@ -202,6 +202,13 @@ LONGER_LR1E3_ARMS = (_longer_lr1e3_arm("trackonly", TRACK_ONLY_FLAGS),
                      _longer_lr1e3_arm("atmpoints_trackonly", TRACK_ONLY_FLAGS, label_settings=ATM_POINTS))
 
 
+def _stage2_arm(change: str, **policy_values) -> Profile:
+    """Profile ``cpu_curves_<change>``: cpu_curves with the stage-2 ``policy_values`` set, evaluated at its full
+    budget only."""
+    return replace(CURVES, name=f"cpu_curves_{change}", curve_steps=(CURVES.policy_steps,),
+                   policy_flags=_set_flags(CURVES.policy_flags, **policy_values))  # fmt: skip
+
+
 # cpu_curves with one frame of history for twice the steps (a study arm below)
 HISTORY1 = replace(CURVES, name="cpu_curves_history1_steps6400", policy_steps=6400, curve_steps=(3200, 6400),
                    policy_flags=_set_flags(CURVES.policy_flags, n_obs_steps=1))
@@ -264,16 +271,13 @@ PROFILES = {
                                                                             n_action_steps=1,
                                                                             temporal_ensemble_coeff=0.01)),
     # The ResNet-18 image encoder (LeRobot's ACT and Diffusion Policy read their cameras through this trunk)
-    # instead of ATM's patch encoder, at the same 8 px token stride; evaluated at the full budget.
-    "cpu_curves_resnet18": replace(CURVES, name="cpu_curves_resnet18", curve_steps=(CURVES.policy_steps,),
-                                   policy_flags=(*CURVES.policy_flags, *_flags("", image_encoder="resnet18"))),
-    # No random-shift augmentation of the policy's frames: the corner camera is fixed, so where the object lies
-    # in its image is where it lies on the table, which a shift of up to 4 of 64 px blurs.
-    "cpu_curves_noshift": replace(CURVES, name="cpu_curves_noshift", curve_steps=(CURVES.policy_steps,),
-                                  policy_flags=(*CURVES.policy_flags, *_flags("", augment_shift=0))),
-    # ACT's L1 behaviour-cloning loss instead of ATM's MSE.
-    "cpu_curves_l1": replace(CURVES, name="cpu_curves_l1", curve_steps=(CURVES.policy_steps,),
-                             policy_flags=(*CURVES.policy_flags, *_flags("", action_loss="l1"))),
+    # instead of ATM's patch encoder, at the same 8 px token stride ...
+    "cpu_curves_resnet18": _stage2_arm("resnet18", image_encoder="resnet18"),
+    # ... no random-shift augmentation of the policy's frames: the corner camera is fixed, so where the object
+    # lies in its image is where it lies on the table, which a shift of up to 4 of 64 px blurs ...
+    "cpu_curves_noshift": _stage2_arm("noshift", augment_shift=0),
+    # ... ACT's L1 behaviour-cloning loss instead of ATM's MSE.
+    "cpu_curves_l1": _stage2_arm("l1", action_loss="l1"),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,
