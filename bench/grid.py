@@ -278,6 +278,12 @@ PROFILES = {
     "cpu_curves_noshift": _stage2_arm("noshift", augment_shift=0),
     # ... ACT's L1 behaviour-cloning loss instead of ATM's MSE.
     "cpu_curves_l1": _stage2_arm("l1", action_loss="l1"),
+    # ... ACT's execution and loss together (20-step chunks run open-loop, L1): each alone cost success ...
+    "cpu_curves_open_chunks_l1": _stage2_arm("open_chunks_l1", chunk_size=20, n_action_steps=20, action_loss="l1"),
+    # ... ACT's width (the act rows' 256-wide model, 1024-wide FFNs) in both transformers and the head, against
+    # cpu's 128 / 64 / 256: the action token that the head reads is 64 numbers wide.
+    "cpu_curves_wide": _stage2_arm("wide", spatial_dim=256, spatial_ffn_dim=1024, temporal_dim=256,
+                                   temporal_ffn_dim=1024, head_hidden_dim=1024),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,
