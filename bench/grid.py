@@ -289,8 +289,6 @@ PROFILES = {
     # ... four spatial blocks (ACT's encoder depth over the image tokens; ATM: 7) against cpu's two: the summary
     # token the policy acts on has two rounds of attention over the patches to find the object in.
     "cpu_curves_spatial_depth4": _stage2_arm("spatial_depth4", spatial_depth=4),
-    # ... the two above together (each was a few points up, not resolved).
-    "cpu_curves_wide_spatial_depth4": _stage2_arm("wide_spatial_depth4", **ACT_WIDTH, spatial_depth=4),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,
