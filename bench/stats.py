@@ -168,15 +168,17 @@ def compare_cell_pairs(pairs: list[tuple[dict, dict]]) -> Comparison:
     return compare(x_a, x_b, ">", paired=True)
 
 
-def pool_cells(cells: list[dict]) -> Estimate:
+def pool_cells(cells: list[dict]) -> tuple[Estimate, int]:
     """One variant's task average over its cells, one per training seed (which may come from different
-    evaluation profiles of the same episodes), with the hierarchical-bootstrap interval over seeds and episodes."""
+    evaluation profiles of the same episodes), with the hierarchical-bootstrap interval over seeds and episodes;
+    and the episodes per task it rests on (from the cells' results, so old-protocol cells count too)."""
     tasks = sorted(cells[0]["per_task_success"])
     for cell in cells:
         if sorted(cell["per_task_success"]) != tasks:
             raise ValueError(f"the cell {_cell_name(cell)} covers the tasks {sorted(cell['per_task_success'])}, "
                              f"not {tasks}: cells pooled over seeds must cover the same tasks")  # fmt: skip
-    return estimate(success_array(cells, tasks))[1]
+    x = success_array(cells, tasks)
+    return estimate(x)[1], x.shape[2]
 
 
 def _cell_name(cell: dict) -> str:
@@ -262,8 +264,8 @@ def main() -> None:
 def _run(args: argparse.Namespace) -> None:
     if args.pool:
         cells = [json.loads(path.read_text()) for path in args.pool]
-        print(f"{cells[0]['variant']}: {pool_cells(cells)} ({len(cells)} seed(s), "
-              f"{cells[0]['eval_seeds']['count']} episodes per task)")  # fmt: skip
+        average, episodes = pool_cells(cells)
+        print(f"{cells[0]['variant']}: {average} ({len(cells)} seed(s), {episodes} episodes per task)")
         return
     if args.compare:
         pairs = [tuple(json.loads(path.read_text()) for path in pair) for pair in args.compare]

@@ -135,8 +135,8 @@ def test_cells_of_one_variant_pool_over_seeds_and_other_tasks_are_refused():
     """`--pool S0 S1`: seeds at 50% and 70% average 60% with an interval spanning the seed spread."""
     half, more = np.zeros((2, 50), dtype=bool), np.zeros((2, 50), dtype=bool)
     half[:, :25], more[:, :35] = True, True
-    pooled = stats.pool_cells([paired_cell("bc", 0, half), paired_cell("bc", 1, more)])
-    assert pooled.mean == pytest.approx(60.0) and pooled.low < 55 and pooled.high > 65
+    pooled, episodes = stats.pool_cells([paired_cell("bc", 0, half), paired_cell("bc", 1, more)])
+    assert episodes == 50 and pooled.mean == pytest.approx(60.0) and pooled.low < 55 and pooled.high > 65
     other = paired_cell("bc", 2, half)
     other["per_task_success"] = {"reach-v3": 50.0, TASKS[1]: 50.0}
     with pytest.raises(ValueError, match=r"'bc' \(seed 2\) covers the tasks"):
@@ -164,6 +164,10 @@ def test_stats_command_line_names_a_missing_cell_and_refuses_unpairable_ones_wit
     a.write_text(json.dumps(point))
     pooled = subprocess.run([*stats_cli, "--pool", str(a)], capture_output=True, text=True, cwd=REPO, check=True)
     assert pooled.stdout.startswith("bc: 50.0 [") and "(1 seed(s), 50 episodes per task)" in pooled.stdout
+    old = {"variant": "bc", "seed": 0, "per_task_success": {"reach-v3": 40.0}, "eval_episodes_per_task": 5}
+    a.write_text(json.dumps(old))  # a cell of the old protocol: per-task rates, no per-episode results or seeds
+    pooled = subprocess.run([*stats_cli, "--pool", str(a)], capture_output=True, text=True, cwd=REPO, check=True)
+    assert pooled.stdout.startswith("bc: 40.0 [") and "(1 seed(s), 5 episodes per task)" in pooled.stdout
 
 
 def test_report_prints_paired_verdicts_with_intervals_from_per_episode_cells():
