@@ -209,9 +209,6 @@ def _stage2_arm(change: str, **policy_values) -> Profile:
                    policy_flags=_set_flags(CURVES.policy_flags, **policy_values))  # fmt: skip
 
 
-# ACT's width as the act rows use it (a 256-wide model, 1024-wide FFNs) for the policy's transformers and head
-ACT_WIDTH = dict(spatial_dim=256, spatial_ffn_dim=1024, temporal_dim=256, temporal_ffn_dim=1024, head_hidden_dim=1024)
-
 # cpu_curves with one frame of history for twice the steps (a study arm below)
 HISTORY1 = replace(CURVES, name="cpu_curves_history1_steps6400", policy_steps=6400, curve_steps=(3200, 6400),
                    policy_flags=_set_flags(CURVES.policy_flags, n_obs_steps=1))
@@ -283,9 +280,10 @@ PROFILES = {
     "cpu_curves_l1": _stage2_arm("l1", action_loss="l1"),
     # ... ACT's execution and loss together (20-step chunks run open-loop, L1): each alone cost success ...
     "cpu_curves_open_chunks_l1": _stage2_arm("open_chunks_l1", chunk_size=20, n_action_steps=20, action_loss="l1"),
-    # ... ACT's width in both transformers and the head, against cpu's 128 / 64 / 256: the action token that
-    # the head reads is 64 numbers wide.
-    "cpu_curves_wide": _stage2_arm("wide", **ACT_WIDTH),
+    # ... ACT's width (the act rows' 256-wide model with 1024-wide FFNs) in both transformers and the head, against
+    # cpu's 128 / 64 / 256: the action token that the head reads is 64 numbers wide.
+    "cpu_curves_wide": _stage2_arm("wide", spatial_dim=256, spatial_ffn_dim=1024, temporal_dim=256,
+                                   temporal_ffn_dim=1024, head_hidden_dim=1024),
     # ... four spatial blocks (ACT's encoder depth over the image tokens; ATM: 7) against cpu's two: the summary
     # token the policy acts on has two rounds of attention over the patches to find the object in.
     "cpu_curves_spatial_depth4": _stage2_arm("spatial_depth4", spatial_depth=4),
