@@ -287,6 +287,12 @@ PROFILES = {
     # ... four spatial blocks (ACT's encoder depth over the image tokens; ATM: 7) against cpu's two: the summary
     # token the policy acts on has two rounds of attention over the patches to find the object in.
     "cpu_curves_spatial_depth4": _stage2_arm("spatial_depth4", spatial_depth=4),
+    # ... ACT's decoder: learned action queries whose attention reads every token the spatial transformer put out
+    # (where the head reads one summary token a step), one query for the one action of cpu's chunk ...
+    "cpu_curves_queries": _stage2_arm("queries", action_decoder="queries"),
+    # ... and a query per action of cpu_curves_chunks' 10-step chunks, temporally ensembled.
+    "cpu_curves_queries_chunks": _stage2_arm("queries_chunks", action_decoder="queries", chunk_size=10,
+                                             n_action_steps=1, temporal_ensemble_coeff=0.01),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,

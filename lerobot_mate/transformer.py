@@ -14,7 +14,8 @@ from lerobot_mate.moe import MoEConfig, MoEFFN
 
 
 class Attention(nn.Module):
-    """Multi-head self-attention; ``kv_heads=1`` is ATM's multi-query attention (one shared K/V head)."""
+    """Multi-head self-attention; ``kv_heads=1`` is ATM's multi-query attention (one shared K/V head). With a
+    ``context``, the tokens also attend to it (keys and values of ``[context | x]``), and it is not updated."""
 
     def __init__(self, dim: int, heads: int, dim_head: int, kv_heads: int, dropout: float):
         super().__init__()
@@ -26,10 +27,13 @@ class Attention(nn.Module):
         self.to_out = nn.Linear(heads * dim_head, dim, bias=False)
         self.dropout = dropout
 
-    def forward(self, x: torch.Tensor, attn_mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, attn_mask: torch.Tensor | None = None, context: torch.Tensor | None = None
+    ) -> torch.Tensor:
         b, n, _ = x.shape
         q = self.to_q(x).view(b, n, self.heads, self.dim_head).transpose(1, 2)  # (B, H, L, dh)
-        k, v = self.to_kv(x).view(b, n, 2, self.kv_heads, self.dim_head).permute(2, 0, 3, 1, 4)  # (B, Hkv, L, dh)
+        keys = x if context is None else torch.cat([context, x], dim=1)
+        k, v = self.to_kv(keys).view(b, keys.shape[1], 2, self.kv_heads, self.dim_head).permute(2, 0, 3, 1, 4)
         out = F.scaled_dot_product_attention(
             q,
             k,
@@ -49,8 +53,10 @@ class TransformerBlock(nn.Module):
         self.ffn_norm = nn.LayerNorm(dim)
         self.ffn = ffn
 
-    def forward(self, x: torch.Tensor, attn_mask: torch.Tensor | None = None) -> torch.Tensor:
-        x = x + self.attn(self.attn_norm(x), attn_mask)
+    def forward(
+        self, x: torch.Tensor, attn_mask: torch.Tensor | None = None, context: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        x = x + self.attn(self.attn_norm(x), attn_mask, context)
         return x + self.ffn(self.ffn_norm(x))
 
 
@@ -116,9 +122,13 @@ class Transformer(nn.Module):
         )
         self.norm = nn.LayerNorm(dim)
 
-    def forward(self, x: torch.Tensor, attn_mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, attn_mask: torch.Tensor | None = None, context: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """x (B, L, dim); ``context`` (B, L_c, dim): tokens every block's attention also reads, unchanged (a
+        decoder's memory)."""
         for block in self.blocks:
-            x = block(x, attn_mask)
+            x = block(x, attn_mask, context)
         return self.norm(x)
 
     def routing_summary(self) -> RoutingSummary:

@@ -270,6 +270,26 @@ def test_action_loss_is_the_chosen_error_of_the_normalised_actions(action_loss):
         MATEConfig(action_loss="huber")
 
 
+def test_action_queries_decoder_trains_and_predicts_a_chunk_from_the_step_tokens(tmp_path):
+    """ACT's decoder: one learned query per action of the chunk; training reaches the queries, the decoder and
+    the image encoder through it, and each query predicts its own step of the chunk."""
+    policy = make_policy(save_track_model(tmp_path / "track"), action_decoder="queries", chunk_size=3, n_action_steps=3)
+    assert policy.model.head is None and policy.model.action_queries.shape[1] == 3
+    policy.train()
+    loss, _ = policy(training_batch(policy))
+    loss.backward()
+    for module in (policy.model.decoder, policy.model.image_encoders[0]):
+        assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in module.parameters())
+    assert policy.model.action_queries.grad.abs().sum() > 0
+    policy.eval()
+    chunk = policy.predict_action_chunk(observation(policy))
+    assert chunk.shape == (1, 3, 2) and not torch.allclose(chunk[:, 0], chunk[:, 1])
+    with pytest.raises(ValueError, match="action_decoder"):
+        MATEConfig(action_decoder="transformer")
+    with pytest.raises(ValueError, match="action_decoder_depth"):
+        MATEConfig(action_decoder="queries", action_decoder_depth=0)
+
+
 def test_image_encoder_and_its_patch_size_are_checked():
     with pytest.raises(ValueError, match="image_encoder"):
         MATEConfig(image_encoder="vit")

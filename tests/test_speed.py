@@ -59,16 +59,17 @@ def plain_action(policy, history: list[dict]) -> torch.Tensor:
     queries = policy.track_model.queries.expand(h * v, -1, -1)
     tracks = policy.track_model(images.flatten(0, 1), queries, text.expand(h * v, -1))[0]
     tracks = tracks.unflatten(0, (h, v))  # (H, V, T, N, 2)
-    spatial = policy.model.encode_steps(images, text.expand(h, -1), tracks)  # (H, d_t)
+    spatial, tokens = policy.model.encode_steps(images, text.expand(h, -1), tracks)  # (H, d_t), (H, L, d_s)
     state = torch.cat([obs[OBS_STATE] for obs in window])
-    return policy.model.decode(spatial[None], state[None], tracks[None])[:, -1, 0]
+    return policy.model.decode(spatial[None], tokens[None], state[None], tracks[None])[:, -1, 0]
 
 
-@pytest.mark.parametrize("preset", ["baseline", "mate"])
-def test_select_action_equals_recomputing_the_whole_window(preset):
-    """inference_mode, the reused history encodings, the trajectory model without its patch head and the
-    action head on the newest step only change nothing but float rounding, also while the window fills."""
-    policy = tiny_policy(preset)
+@pytest.mark.parametrize("preset,action_decoder", [("baseline", "mlp"), ("mate", "mlp"), ("mate", "queries")])
+def test_select_action_equals_recomputing_the_whole_window(preset, action_decoder):
+    """inference_mode, the reused history encodings (and their tokens, which the action queries read), the
+    trajectory model without its patch head and the action head on the newest step only change nothing but
+    float rounding, also while the window fills."""
+    policy = tiny_policy(preset, action_decoder=action_decoder)
     history = []
     for obs in observations(5):
         history.append(obs)

@@ -90,7 +90,16 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             forward and backward pass are most of a training step on a CPU: 32 halves the step at 64 px.
         spatial_dim, spatial_depth, spatial_heads, spatial_dim_head, spatial_ffn_dim: spatial transformer.
         temporal_dim, temporal_depth, temporal_heads, temporal_dim_head, temporal_ffn_dim: temporal one.
-        head_hidden_dim, head_layers: the MLP action head.
+        action_decoder: what turns a step's encoding into its ``chunk_size`` actions. ``"mlp"`` (ATM's): an MLP
+            head on the temporal transformer's action token (one summary of the step's tokens) and the raw
+            predicted track coordinates. ``"queries"`` (ACT's decoder, Zhao et al. 2023): ``chunk_size`` learned
+            action queries, each a token of a transformer whose attention reads the step's spatial-transformer
+            output tokens (every image patch, track and language token, none summarised away) and its action
+            token (history and state); a linear layer maps each query to its action. The tracks then enter
+            through their tokens, not as raw coordinates.
+        action_decoder_depth: blocks of the ``"queries"`` decoder, at the spatial transformer's width (ACT, as
+            LeRobot runs it: 1).
+        head_hidden_dim, head_layers: the MLP action head (``action_decoder="mlp"``).
         action_loss: the behaviour-cloning loss on the normalised actions: ``"mse"`` (ATM's) or ``"l1"`` (ACT's).
         dropout: dropout in both transformers.
         moe: FFN of the policy transformers (default dense; the trajectory model has its own).
@@ -131,6 +140,8 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     temporal_heads: int = 6
     temporal_dim_head: int = 16
     temporal_ffn_dim: int = 256
+    action_decoder: str = "mlp"
+    action_decoder_depth: int = 1
     head_hidden_dim: int = 1024
     head_layers: int = 2
     action_loss: str = "mse"
@@ -174,6 +185,10 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             raise ValueError(f"`n_obs_steps` must be >= 1, got {self.n_obs_steps}.")
         if self.action_loss not in ("mse", "l1"):
             raise ValueError(f"`action_loss` must be 'mse' or 'l1', got {self.action_loss!r}.")
+        if self.action_decoder not in ("mlp", "queries"):
+            raise ValueError(f"`action_decoder` must be 'mlp' or 'queries', got {self.action_decoder!r}.")
+        if self.action_decoder_depth < 1:
+            raise ValueError(f"`action_decoder_depth` must be >= 1, got {self.action_decoder_depth}.")
         if self.image_encoder not in ("patch", "resnet18"):
             raise ValueError(f"`image_encoder` must be 'patch' or 'resnet18', got {self.image_encoder!r}.")
         if self.image_encoder == "resnet18" and (self.patch_size not in RESNET_STRIDES or self.image_size % self.patch_size):

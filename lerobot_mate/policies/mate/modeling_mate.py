@@ -2,7 +2,8 @@
 
 As ATM's ``BCViLTPolicy`` (Wen et al. 2024, ``atm/policy/vilt.py``): per step and camera, a patch encoder
 and one token per predicted track feed a spatial transformer; a block-causal temporal transformer runs over
-the history window; an MLP head reads the action token and the raw predicted track coordinates (late fusion).
+the history window; an MLP head reads the action token and the raw predicted track coordinates (late fusion),
+or (``action_decoder="queries"``) ACT's learned action queries attend to the step's tokens.
 """
 
 from collections import deque
@@ -178,9 +179,10 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
             tracks = self.track_model.predict_grid(images, text)
         else:
             tracks = torch.cat([self._updated_tracks(step.images, step.text, every) for step in pending])
-        spatial = self.model.encode_steps(images, text, tracks)  # (n * B, d_t)
-        for step, step_spatial, step_tracks in zip(pending, spatial.chunk(n), tracks.chunk(n) if tracks is not None else [None] * n):
-            step.spatial, step.tracks = step_spatial, step_tracks
+        spatial, tokens = self.model.encode_steps(images, text, tracks)  # (n * B, d_t), (n * B, L, d_s)
+        per_step_tracks = tracks.chunk(n) if tracks is not None else [None] * n
+        for step, *encoded in zip(pending, spatial.chunk(n), tokens.chunk(n), per_step_tracks):
+            step.spatial, step.tokens, step.tracks = encoded
 
     def _updated_tracks(self, images: Tensor, text: Tensor | None, every: int) -> Tensor:
         """(B, V, T, N, 2) tracks of the next step of the episode: predicted on every ``every``-th step, else
@@ -200,9 +202,10 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         seen = steps[-self.config.image_steps :]
         self._encode(seen)
         spatial = torch.stack([step.spatial for step in seen], dim=1)
+        tokens = torch.stack([step.tokens for step in seen], dim=1)
         state = torch.stack([step.state for step in steps], dim=1) if steps[0].state is not None else None
         tracks = torch.stack([step.tracks for step in seen], dim=1) if seen[0].tracks is not None else None
-        return self.model.decode(spatial, state, tracks, last_step_only=True)[:, -1]
+        return self.model.decode(spatial, tokens, state, tracks, last_step_only=True)[:, -1]
 
     # ----- training --------------------------------------------------------------------------------
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
@@ -230,11 +233,12 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
             shifted, _ = random_shift(images.transpose(1, 2).flatten(2, 3).flatten(0, 1), cfg.augment_shift, cfg.augment_prob)
             images = shifted.view(b, v, h, 3, *images.shape[-2:]).transpose(1, 2)
 
-        spatial = self.model.encode_steps(
+        spatial, tokens = self.model.encode_steps(
             images.flatten(0, 1), text.repeat_interleave(h, dim=0) if text is not None else None,
             tracks.flatten(0, 1) if tracks is not None else None,
-        ).view(b, h, -1)
-        predicted = self.model.decode(spatial, self._low_dim_state(batch), tracks)  # (B, H_i, C, A)
+        )
+        spatial, tokens = spatial.view(b, h, -1), tokens.view(b, h, *tokens.shape[1:])
+        predicted = self.model.decode(spatial, tokens, self._low_dim_state(batch), tracks)  # (B, H_i, C, A)
 
         # Step i of the window predicts actions i .. i + C - 1 of the (H + C - 1)-long target sequence; the
         # steps seen through the cameras are supervised.
@@ -259,6 +263,7 @@ class ObservedStep:
     text: Tensor | None  # (B, D)
     state: Tensor | None  # (B, D_s + D_e)
     spatial: Tensor | None = None  # (B, d_t)
+    tokens: Tensor | None = None  # (B, L, d_s): the spatial transformer's output
     tracks: Tensor | None = None  # (B, V, T, N, 2)
 
 
@@ -295,11 +300,22 @@ class MATEModel(nn.Module):
             cfg.temporal_ffn_dim, cfg.dropout, cfg.dropout, cfg.moe,
         )
         self.register_buffer("time_code", sincos_1d(cfg.n_obs_steps, dt), persistent=False)
-        late_fusion = num_cameras * num_track_ts * cfg.num_query_points * 2 if cfg.use_tracks else 0
-        self.head = mlp(dt + late_fusion, cfg.head_hidden_dim, cfg.head_layers, cfg.chunk_size * action_dim)
+        self.head = self.decoder = None
+        if cfg.action_decoder == "queries":
+            self.action_queries = nn.Parameter(torch.randn(1, cfg.chunk_size, ds) * 0.02)
+            self.decoder_context = nn.Linear(dt, ds)  # the action token joins the step's tokens in the memory
+            self.decoder = Transformer(
+                ds, cfg.action_decoder_depth, cfg.spatial_heads, cfg.spatial_dim_head, cfg.spatial_heads,
+                cfg.spatial_ffn_dim, cfg.dropout, cfg.dropout, cfg.moe,
+            )
+            self.action_out = nn.Linear(ds, action_dim)
+        else:
+            late_fusion = num_cameras * num_track_ts * cfg.num_query_points * 2 if cfg.use_tracks else 0
+            self.head = mlp(dt + late_fusion, cfg.head_hidden_dim, cfg.head_layers, cfg.chunk_size * action_dim)
 
-    def encode_steps(self, images: Tensor, text: Tensor | None, tracks: Tensor | None) -> Tensor:
-        """images (M, V, 3, S, S), text (M, D), tracks (M, V, T, N, 2) -> one summary per step (M, d_t)."""
+    def encode_steps(self, images: Tensor, text: Tensor | None, tracks: Tensor | None) -> tuple[Tensor, Tensor]:
+        """images (M, V, 3, S, S), text (M, D), tracks (M, V, T, N, 2) -> one summary per step (M, d_t) and the
+        spatial transformer's output tokens (M, L, d_s)."""
         m = images.shape[0]
         tokens = [self.spatial_cls.expand(m, -1, -1)]
         patches = [enc(images[:, i]).flatten(2).transpose(1, 2) for i, enc in enumerate(self.image_encoders)]
@@ -310,14 +326,19 @@ class MATEModel(nn.Module):
         if self.language_embed is not None:
             tokens.append(self.language_embed(text).unsqueeze(1))
         hidden = self.spatial(torch.cat(tokens, dim=1))
-        return self.spatial_out(hidden[:, 0])
+        return self.spatial_out(hidden[:, 0]), hidden
 
     def decode(
-        self, spatial: Tensor, state: Tensor | None, tracks: Tensor | None, last_step_only: bool = False
+        self,
+        spatial: Tensor,
+        step_tokens: Tensor,
+        state: Tensor | None,
+        tracks: Tensor | None,
+        last_step_only: bool = False,
     ) -> Tensor:
-        """spatial (B, H_i, d_t) and tracks (B, H_i, V, T, N, 2) of the newest H_i steps, state (B, H, D_s) of all
-        H -> actions (B, H_i, C, A), or (B, 1, C, A) for the newest step only: inference reads no other, and the
-        head is most of the cost. Without a state, H = H_i."""
+        """spatial (B, H_i, d_t), step_tokens (B, H_i, L, d_s) and tracks (B, H_i, V, T, N, 2) of the newest H_i steps,
+        state (B, H, D_s) of all H -> actions (B, H_i, C, A), or (B, 1, C, A) for the newest step only: inference
+        reads no other, and the head is most of the cost. Without a state, H = H_i."""
         b, h_seen, dt = spatial.shape
         h = state.shape[1] if self.state_embed is not None else h_seen
         steps = torch.arange(h, device=spatial.device)
@@ -333,19 +354,28 @@ class MATEModel(nn.Module):
         action_positions = torch.argsort(order)[h - h_seen : h]  # where the seen steps' action tokens went
         hidden = self.temporal(tokens, attn_mask=causal)[:, action_positions]
         if last_step_only:
-            hidden, tracks = hidden[:, -1:], tracks[:, -1:] if tracks is not None else None
+            hidden, step_tokens = hidden[:, -1:], step_tokens[:, -1:]
+            tracks = tracks[:, -1:] if tracks is not None else None
+        steps = hidden.shape[1]
+        if self.decoder is not None:
+            memory = torch.cat([self.decoder_context(hidden).unsqueeze(2), step_tokens], dim=2).flatten(0, 1)
+            queries = self.action_queries.expand(memory.shape[0], -1, -1)  # (B * steps, C, d_s)
+            actions = self.action_out(self.decoder(queries, context=memory))
+            return actions.view(b, steps, self.chunk_size, self.action_dim)
         features = [hidden] if tracks is None else [hidden, tracks.flatten(2)]
-        return self.head(torch.cat(features, dim=-1)).view(b, hidden.shape[1], self.chunk_size, self.action_dim)
+        return self.head(torch.cat(features, dim=-1)).view(b, steps, self.chunk_size, self.action_dim)
 
     def routing_summary(self) -> RoutingSummary:
-        """Aux loss and balance of the MoE layers of both transformers from the last forward."""
-        spatial, temporal = self.spatial.routing_summary(), self.temporal.routing_summary()
-        depth = self.cfg.spatial_depth
-        return RoutingSummary(
-            spatial.aux_loss + temporal.aux_loss,
-            {**spatial.route_load, **{depth + i: v for i, v in temporal.route_load.items()}},
-            {**spatial.processed_load, **{depth + i: v for i, v in temporal.processed_load.items()}},
-        )
+        """Aux loss and balance of the MoE layers of the transformers (spatial, temporal, then the decoder's) from
+        the last forward; layers are numbered through them in that order."""
+        aux_loss, route_load, processed_load, offset = 0.0, {}, {}, 0
+        for transformer in (t for t in (self.spatial, self.temporal, self.decoder) if t is not None):
+            summary = transformer.routing_summary()
+            aux_loss = aux_loss + summary.aux_loss
+            route_load |= {offset + i: v for i, v in summary.route_load.items()}
+            processed_load |= {offset + i: v for i, v in summary.processed_load.items()}
+            offset += len(transformer.blocks)
+        return RoutingSummary(aux_loss, route_load, processed_load)
 
 
 class PatchEncoder(nn.Module):
