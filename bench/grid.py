@@ -125,6 +125,12 @@ def _flags(prefix: str, **values) -> tuple[str, ...]:
     return tuple(f"--policy.{prefix}{key}={value}" for key, value in values.items())
 
 
+def checkpoint_every(steps: int, curve_steps: tuple[int, ...]) -> int:
+    """Checkpoint interval of a stage-2 run: a checkpoint at every curve point, and at least every quarter of the
+    run, which a stopped run resumes from."""
+    return math.gcd(max(1, steps // 4), *curve_steps)
+
+
 def added_flags(flags: tuple[str, ...], reference: tuple[str, ...]) -> list[str]:
     """The flags of ``flags`` that ``reference`` lacks, without ``--policy.``: what an arm changes."""
     return [flag.removeprefix("--policy.") for flag in flags if flag not in reference]
@@ -454,7 +460,7 @@ class Grid:
         if track_dir is not None:
             flags.append(f"--policy.track_model_path={track_dir}")
         out = self.cell_dir(suite, trainer, variant, seed) / "train"
-        save_freq = math.gcd(*trainer.curve_steps) if trainer.curve_steps else max(1, profile.policy_steps // 4)
+        save_freq = checkpoint_every(profile.policy_steps, trainer.curve_steps)
         policy_dir, policy_seconds = self.train(variant.policy_type, demos, out, profile.policy_steps, profile, seed,
                                                 flags, save_freq=save_freq)  # fmt: skip
         return policy_dir, track_dir, {"track_model": track_seconds, "policy": policy_seconds}, routing

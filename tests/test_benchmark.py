@@ -16,7 +16,7 @@ from safetensors.torch import load_file
 from test_mate_track import tiny_config
 
 from bench.grid import (EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, VARIANTS, Grid, Suite, _suites,
-                        added_flags, evaluation_flags)
+                        added_flags, checkpoint_every, evaluation_flags)
 from bench.report import load_cells, load_track_models, load_track_reliance, render_report
 from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
 from lerobot_mate.moe import MoEConfig
@@ -357,6 +357,16 @@ def test_toy_pingpong_cell_reports_the_return_rate(tmp_path):
     cell = grid.run_cell("pingpong", PROFILES["toy"], "bc", seed=0)
     assert list(cell["per_task_success"]) == ["pingpong_return"] and cell["eval_episodes_per_task"] == 1
     assert "Ping-pong return rate" in render_report([cell])
+
+
+def test_every_stage2_run_checkpoints_each_curve_point_and_each_quarter_so_a_stopped_arm_resumes():
+    """An arm evaluated at its full budget only (curve_steps = (3200,)) saved nothing before its end, so a stopped
+    one started over; every run now has a checkpoint at least each quarter, and at every point of its curve."""
+    assert checkpoint_every(3200, (3200,)) == 800
+    assert checkpoint_every(3200, (200, 400, 800, 1600, 3200)) == 200 and checkpoint_every(6400, (3200, 6400)) == 1600
+    for profile in PROFILES.values():
+        every = checkpoint_every(profile.policy_steps, profile.curve_steps)
+        assert every <= max(1, profile.policy_steps // 4) and all(step % every == 0 for step in profile.curve_steps)
 
 
 def test_an_interrupted_training_resumes_and_its_seconds_include_the_part_before(tmp_path):
