@@ -336,9 +336,9 @@ class MATEModel(nn.Module):
         tracks: Tensor | None,
         last_step_only: bool = False,
     ) -> Tensor:
-        """spatial (B, H_i, d_t), step_tokens (B, H_i, L, d_s) and tracks (B, H_i, V, T, N, 2) of the newest H_i steps,
-        state (B, H, D_s) of all H -> actions (B, H_i, C, A), or (B, 1, C, A) for the newest step only: inference
-        reads no other, and the head is most of the cost. Without a state, H = H_i."""
+        """spatial (B, H_i, d_t), step_tokens (B, H_i, L, d_s) and tracks (B, H_i, V, T, N, 2) of the newest H_i
+        steps, state (B, H, D_s) of all H -> actions (B, H_i, C, A), or (B, 1, C, A) for the newest step only:
+        inference reads no other, and the head is most of the cost. Without a state, H = H_i."""
         b, h_seen, dt = spatial.shape
         h = state.shape[1] if self.state_embed is not None else h_seen
         steps = torch.arange(h, device=spatial.device)
