@@ -215,6 +215,10 @@ def _stage2_arm(change: str, **policy_values) -> Profile:
                    policy_flags=_set_flags(CURVES.policy_flags, **policy_values))  # fmt: skip
 
 
+# ACT's decoder with 10-step chunks, temporally ensembled (a study arm below)
+QUERIES_CHUNKS = _stage2_arm("queries_chunks", action_decoder="queries", chunk_size=10, n_action_steps=1,
+                             temporal_ensemble_coeff=0.01)
+
 # cpu_curves with one frame of history for twice the steps (a study arm below)
 HISTORY1 = replace(CURVES, name="cpu_curves_history1_steps6400", policy_steps=6400, curve_steps=(3200, 6400),
                    policy_flags=_set_flags(CURVES.policy_flags, n_obs_steps=1))
@@ -296,9 +300,11 @@ PROFILES = {
     # ... ACT's decoder: learned action queries whose attention reads every token the spatial transformer put out
     # (where the head reads one summary token a step), one query for the one action of cpu's chunk ...
     "cpu_curves_queries": _stage2_arm("queries", action_decoder="queries"),
-    # ... and a query per action of cpu_curves_chunks' 10-step chunks, temporally ensembled.
-    "cpu_curves_queries_chunks": _stage2_arm("queries_chunks", action_decoder="queries", chunk_size=10,
-                                             n_action_steps=1, temporal_ensemble_coeff=0.01),
+    # ... and a query per action of cpu_curves_chunks' 10-step chunks, temporally ensembled; its final checkpoint
+    # on the final evaluation seeds, as cpu_paired evaluates cpu_curves'.
+    QUERIES_CHUNKS.name: QUERIES_CHUNKS,
+    "cpu_paired_queries_chunks": replace(QUERIES_CHUNKS, name="cpu_paired_queries_chunks", curve_steps=(),
+                                         policies_from=QUERIES_CHUNKS.name),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,
