@@ -215,6 +215,13 @@ def _stage2_arm(change: str, **policy_values) -> Profile:
                    policy_flags=_set_flags(CURVES.policy_flags, **policy_values))  # fmt: skip
 
 
+def _on_final_seeds(curves: Profile) -> Profile:
+    """``cpu_paired_<arm>``: the final checkpoints of the ``cpu_curves_<arm>`` runs on the final evaluation seeds,
+    as cpu_paired evaluates cpu_curves'."""
+    return replace(curves, name=curves.name.replace("cpu_curves_", "cpu_paired_", 1), curve_steps=(),
+                   policies_from=curves.name)
+
+
 # ACT's decoder with 10-step chunks, temporally ensembled (a study arm below)
 QUERIES_CHUNKS = _stage2_arm("queries_chunks", action_decoder="queries", chunk_size=10, n_action_steps=1,
                              temporal_ensemble_coeff=0.01)
@@ -273,8 +280,7 @@ PROFILES = {
     # spent on more epochs of the demos instead of on history ...
     "cpu_curves_history1_steps6400": HISTORY1,
     # ... and its final checkpoints on the final evaluation seeds, as cpu_paired evaluates cpu_curves'
-    "cpu_paired_history1_steps6400": replace(HISTORY1, name="cpu_paired_history1_steps6400", curve_steps=(),
-                                             policies_from=HISTORY1.name),
+    "cpu_paired_history1_steps6400": _on_final_seeds(HISTORY1),
     # ... with the chunks and temporal ensembling of cpu_curves_chunks: the two changes that did not cost success
     "cpu_curves_history1_chunks_steps6400": replace(HISTORY1, name="cpu_curves_history1_chunks_steps6400",
                                                     policy_flags=_set_flags(HISTORY1.policy_flags, chunk_size=10,
@@ -303,8 +309,7 @@ PROFILES = {
     # ... and a query per action of cpu_curves_chunks' 10-step chunks, temporally ensembled; its final checkpoint
     # on the final evaluation seeds, as cpu_paired evaluates cpu_curves'.
     QUERIES_CHUNKS.name: QUERIES_CHUNKS,
-    "cpu_paired_queries_chunks": replace(QUERIES_CHUNKS, name="cpu_paired_queries_chunks", curve_steps=(),
-                                         policies_from=QUERIES_CHUNKS.name),
+    "cpu_paired_queries_chunks": _on_final_seeds(QUERIES_CHUNKS),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,
