@@ -202,7 +202,7 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         seen = steps[-self.config.image_steps :]
         self._encode(seen)
         spatial = torch.stack([step.spatial for step in seen], dim=1)
-        tokens = torch.stack([step.tokens for step in seen], dim=1)
+        tokens = seen[-1].tokens[:, None]  # (B, 1, L, d_s): decoding the newest step reads its tokens only
         state = torch.stack([step.state for step in steps], dim=1) if steps[0].state is not None else None
         tracks = torch.stack([step.tracks for step in seen], dim=1) if seen[0].tracks is not None else None
         return self.model.decode(spatial, tokens, state, tracks, last_step_only=True)[:, -1]
