@@ -207,16 +207,20 @@ def bench_dataset(root: Path, size: str, num_episodes: int = 4, episode_length: 
     return path
 
 
-def train_policy_config(policy_type: str, size: str, preset: str, track_model_path: Path | None = None):
+def train_policy_config(
+    policy_type: str, size: str, preset: str, track_model_path: Path | None = None, changes: dict | None = None
+):
     """The ``mate_track`` or ``mate`` config of one benchmark variant; ``preset`` is the trajectory
-    model's FFN (for ``mate``, the frozen model at ``track_model_path`` has it)."""
+    model's FFN (for ``mate``, the frozen model at ``track_model_path`` has it); ``changes`` are config fields
+    set on top of the size's (an arm, e.g. ``{"action_decoder": "queries"}``)."""
     from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig
 
     overrides = profile_overrides(size)
     track = overrides.pop("track_transformer", {})
     if policy_type == "mate_track":
-        return MATETrackConfig(device="cpu", track_transformer=TrackTransformerConfig(moe=preset_moe(preset), **track))
-    return MATEConfig(device="cpu", track_model_path=str(track_model_path), **overrides)
+        return MATETrackConfig(device="cpu", track_transformer=TrackTransformerConfig(moe=preset_moe(preset), **track),
+                               **(changes or {}))  # fmt: skip
+    return MATEConfig(device="cpu", track_model_path=str(track_model_path), **{**overrides, **(changes or {})})
 
 
 def save_track_checkpoint(directory: Path, size: str, preset: str, dataset_root: Path) -> Path:

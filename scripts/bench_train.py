@@ -8,8 +8,9 @@ With ``--rounds`` > 1 the variants take turns and the medians of the step times 
 (each round's frames/s stays in the JSON). ``--loading plugin lerobot`` also times each variant with
 LeRobot's own data loading (rows ``<variant>+lerobot_loading``: per-key window reads and per-sample video
 decoding, the plugin's ``dataset_reads`` and frame cache undone), in the same rounds; ``arrow_rows`` with the
-plugin's loading minus its in-memory row store (``<variant>+arrow_rows_loading``). Prints a table,
-writes the JSON.
+plugin's loading minus its in-memory row store (``<variant>+arrow_rows_loading``). ``--arm NAME FIELD=VALUE ...``
+adds rows ``<variant>+NAME`` with those config fields changed, in the same rounds (e.g. a decoder against the
+default). Prints a table, writes the JSON.
 
     .venv/bin/python scripts/bench_train.py --out benchmarks/bench_train.json
 """
@@ -49,10 +50,24 @@ def run_variant(args) -> None:
         dataset_reads.ROW_STORE_MAX_BYTES = 0
     torch.set_num_threads(args.threads)
     track = Path(args.track_model) if args.track_model else None
-    config = train_policy_config(args.policy, args.size, args.preset, track)
+    config = train_policy_config(args.policy, args.size, args.preset, track, json.loads(args.changes or "{}"))
     result = measure_training(config, Path(args.dataset), args.batch_size, args.steps, args.warmup, args.num_workers,
                               args.video_backend)  # fmt: skip
     print(json.dumps({**result, "loading": args.loading[0], "machine": machine()}))
+
+
+def parse_fields(fields: list[str], parser: argparse.ArgumentParser) -> dict:
+    """``["chunk_size=10", "action_decoder=queries"]`` -> ``{"chunk_size": 10, "action_decoder": "queries"}``."""
+    changes = {}
+    for field in fields:
+        key, sep, value = field.partition("=")
+        if not sep or not key:
+            parser.error(f"--arm: {field!r} is not FIELD=VALUE")
+        try:
+            changes[key] = json.loads(value)
+        except json.JSONDecodeError:
+            changes[key] = value
+    return changes
 
 
 def main() -> None:
@@ -70,15 +85,19 @@ def main() -> None:
                         help="data loading as the installed plugin does it, as it does without its in-memory row "
                              "store (rows read from Arrow once per sample), and/or as LeRobot 0.4.4 alone does it")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
+    parser.add_argument("--arm", nargs="+", action="append", default=[], metavar="NAME FIELD=VALUE",
+                        help="also time each variant with these config fields changed (values read as JSON where "
+                             "they parse), as rows <variant>+NAME; repeatable")
     parser.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "mate_bench_train")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/bench_train.json"))
     # internal: run one variant in this process
-    for name in ("policy", "size", "preset", "dataset", "track_model"):
+    for name in ("policy", "size", "preset", "dataset", "track_model", "changes"):
         parser.add_argument(f"--{name.replace('_', '-')}", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()  # fmt: skip
     if args.policy:
         run_variant(args)
         return
+    arms = {"": {}, **{name: parse_fields(fields, parser) for name, *fields in args.arm}}
 
     import lerobot_mate  # noqa: F401
     from bench.latency import bench_dataset, save_track_checkpoint, throughput
@@ -91,13 +110,15 @@ def main() -> None:
                 track = save_track_checkpoint(args.work_dir / f"track_{size}_{preset}", size, preset, dataset) \
                     if policy == "mate" else None  # fmt: skip
                 for loading in args.loading:
-                    name = f"{policy}/{size}/{preset}" + ("" if loading == "plugin" else f"+{loading}_loading")
-                    jobs.append((name, policy, size, preset, dataset, track, loading))
+                    for arm, changes in arms.items():
+                        name = (f"{policy}/{size}/{preset}" + ("" if loading == "plugin" else f"+{loading}_loading")
+                                + (f"+{arm}" if arm else ""))  # fmt: skip
+                        jobs.append((name, policy, size, preset, dataset, track, loading, changes))
     runs: dict[str, list[dict]] = {name: [] for name, *_ in jobs}
     for _ in range(args.rounds):
-        for name, policy, size, preset, dataset, track, loading in jobs:
+        for name, policy, size, preset, dataset, track, loading, changes in jobs:
             cmd = [sys.executable, __file__, f"--policy={policy}", f"--size={size}", f"--preset={preset}",
-                   f"--loading={loading}", f"--dataset={dataset}",
+                   f"--loading={loading}", f"--dataset={dataset}", f"--changes={json.dumps(changes)}",
                    f"--batch-size={args.batch_size or DEFAULT_BATCH[size]}", f"--steps={args.steps}",
                    f"--warmup={args.warmup}", f"--num-workers={args.num_workers}", f"--threads={args.threads}",
                    *([f"--track-model={track}"] if track else []),

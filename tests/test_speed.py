@@ -1,5 +1,9 @@
 """The fast inference paths give the plain path's actions, and the benchmark helpers run (no timing asserted)."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
@@ -23,6 +27,7 @@ from lerobot_mate.text_encoder import load_text_encoder
 
 pytestmark = pytest.mark.usefixtures("one_thread")  # tiny models: see conftest.py
 
+REPO = Path(__file__).resolve().parents[1]
 CAMERAS = ("observation.images.front", "observation.images.side")
 
 
@@ -130,3 +135,18 @@ def test_benchmark_sizes_are_the_grids_profiles():
     cpu = profile_overrides("cpu")
     assert cpu["image_size"] == 64 and cpu["n_obs_steps"] == 2 and cpu["track_transformer"]["image_size"] == 64
     assert profile_overrides("paper") == {}
+
+
+def test_training_benchmark_arm_changes_the_sizes_fields():
+    """``bench_train.py --arm NAME FIELD=VALUE``: the arm's fields win over the size's, the rest stay the size's."""
+    from bench.latency import train_policy_config
+
+    config = train_policy_config("mate", "cpu", "baseline", None, {"n_obs_steps": 1, "action_decoder": "queries"})
+    assert (config.n_obs_steps, config.action_decoder, config.image_size) == (1, "queries", 64)
+    assert train_policy_config("mate", "cpu", "baseline").n_obs_steps == 2
+
+
+def test_training_benchmark_rejects_an_arm_field_without_a_value():
+    done = subprocess.run([sys.executable, str(REPO / "scripts" / "bench_train.py"), "--arm", "chunks", "chunk_size"],
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 2 and "'chunk_size' is not FIELD=VALUE" in done.stderr
