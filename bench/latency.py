@@ -217,10 +217,11 @@ def train_policy_config(
 
     overrides = profile_overrides(size)
     track = overrides.pop("track_transformer", {})
+    changes = changes or {}
     if policy_type == "mate_track":
         return MATETrackConfig(device="cpu", track_transformer=TrackTransformerConfig(moe=preset_moe(preset), **track),
-                               **(changes or {}))  # fmt: skip
-    return MATEConfig(device="cpu", track_model_path=str(track_model_path), **{**overrides, **(changes or {})})
+                               **changes)  # fmt: skip
+    return MATEConfig(device="cpu", track_model_path=str(track_model_path), **{**overrides, **changes})
 
 
 def save_track_checkpoint(directory: Path, size: str, preset: str, dataset_root: Path) -> Path:
