@@ -310,6 +310,11 @@ PROFILES = {
     # on the final evaluation seeds, as cpu_paired evaluates cpu_curves'.
     QUERIES_CHUNKS.name: QUERIES_CHUNKS,
     "cpu_paired_queries_chunks": _on_final_seeds(QUERIES_CHUNKS),
+    # ... and with the trajectory model on every 4th step, the protocol of the 3-seed grid's guided rows
+    # (cpu_paired_track_every4), so its seeds pair with theirs
+    "cpu_paired_track_every4_queries_chunks": replace(
+        _on_final_seeds(QUERIES_CHUNKS), name="cpu_paired_track_every4_queries_chunks",
+        eval_policy_flags=_flags("", track_update_every=4)),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,

@@ -198,6 +198,8 @@ def test_profiles_share_stage1_and_stage2_runs_only_when_they_train_alike(tmp_pa
     assert Grid.training_profile(curves) is curves and curves.policy_steps == max(curves.curve_steps)
     with pytest.raises(ValueError, match="policy_steps"):
         Grid.training_profile(replace(cpu, policy_steps=400))
+    for profile in PROFILES.values():  # each profile that evaluates another's runs trains as that one does
+        assert Grid.training_profile(profile).policies_from is None, profile.name
     recorded = []
     suite = fake_suite(recorded)
     grid = Grid(work=tmp_path, cells=tmp_path / "cells", log=lambda message: None)
