@@ -226,6 +226,10 @@ def _on_final_seeds(curves: Profile) -> Profile:
 QUERIES_CHUNKS = _stage2_arm("queries_chunks", action_decoder="queries", chunk_size=10, n_action_steps=1,
                              temporal_ensemble_coeff=0.01)
 
+# The trajectory model on every 4th evaluation step, the steps between reuse its prediction (the 3-seed grid's
+# protocol for seeds 1-2, and the demo's)
+TRACK_EVERY4 = _flags("", track_update_every=4)
+
 # cpu_curves with one frame of history for twice the steps (a study arm below)
 HISTORY1 = replace(CURVES, name="cpu_curves_history1_steps6400", policy_steps=6400, curve_steps=(3200, 6400),
                    policy_flags=_set_flags(CURVES.policy_flags, n_obs_steps=1))
@@ -248,7 +252,7 @@ PROFILES = {
     # only large gaps show), with the trajectory model on every 4th evaluation step (as cpu_paired_track_every4)
     "demo": Profile(
         name="demo", n_demos=5, n_videos=10, image_size=64, episode_length=150, eval_episodes=20,
-        eval_batch_size=EVAL_BATCH_SIZE, eval_policy_flags=_flags("", track_update_every=4), track_steps=500,
+        eval_batch_size=EVAL_BATCH_SIZE, eval_policy_flags=TRACK_EVERY4, track_steps=500,
         policy_steps=600, batch_size=16, tasks={"metaworld": ("button-press-v3", "drawer-open-v3")},
         # The demo's MoE experts are half the dense FFN's active FLOPs, without expert dropout (the sizing before
         # the FLOP-matched presets): matched multi-modal experts cost 2.5x a dense step on CPU (narrow sub-token
@@ -262,7 +266,7 @@ PROFILES = {
     "cpu_curves": CURVES,
     # cpu_paired's final evaluation of the same policies with the trajectory model on every 4th step
     "cpu_paired_track_every4": replace(CPU, name="cpu_paired_track_every4", stage1_from="cpu_paired",
-                                       eval_policy_flags=_flags("", track_update_every=4)),
+                                       eval_policy_flags=TRACK_EVERY4),
     # Study arms on the learning-curve harness, each one change to cpu_curves (same data and trajectory models):
     # ACT's action chunking with temporal ensembling (10-step chunks, a prediction every step).
     "cpu_curves_chunks": replace(CURVES, name="cpu_curves_chunks", policy_flags=(
@@ -314,7 +318,7 @@ PROFILES = {
     # (cpu_paired_track_every4), so its seeds pair with theirs
     "cpu_paired_track_every4_queries_chunks": replace(
         _on_final_seeds(QUERIES_CHUNKS), name="cpu_paired_track_every4_queries_chunks",
-        eval_policy_flags=_flags("", track_update_every=4)),
+        eval_policy_flags=TRACK_EVERY4),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,
