@@ -226,6 +226,9 @@ def _on_final_seeds(curves: Profile) -> Profile:
 QUERIES_CHUNKS = _stage2_arm("queries_chunks", action_decoder="queries", chunk_size=10, n_action_steps=1,
                              temporal_ensemble_coeff=0.01)
 
+QUERIES_CHUNKS_ATTN0 = replace(QUERIES_CHUNKS, name="cpu_curves_queries_chunks_attn_dropout0",
+                               policy_flags=_set_flags(QUERIES_CHUNKS.policy_flags, attn_dropout=0.0))
+
 # The trajectory model on every 4th evaluation step, the steps between reuse its prediction (the 3-seed grid's
 # protocol for seeds 1-2, and the demo's)
 TRACK_EVERY4 = _flags("", track_update_every=4)
@@ -319,6 +322,9 @@ PROFILES = {
     "cpu_paired_track_every4_queries_chunks": replace(
         _on_final_seeds(QUERIES_CHUNKS), name="cpu_paired_track_every4_queries_chunks",
         eval_policy_flags=TRACK_EVERY4),
+    # ... and without attention dropout: PyTorch's fused CPU attention kernel has none, so ATM's 0.1 runs the
+    # kernel that materialises and samples the attention matrix, most of a guided step's time
+    QUERIES_CHUNKS_ATTN0.name: QUERIES_CHUNKS_ATTN0,
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,

@@ -290,6 +290,22 @@ def test_action_queries_decoder_trains_and_predicts_a_chunk_from_the_step_tokens
         MATEConfig(action_decoder="queries", action_decoder_depth=0)
 
 
+@pytest.mark.parametrize("action_decoder", ["mlp", "queries"])
+def test_attn_dropout_is_the_only_randomness_of_a_training_step_it_is_set_for(tmp_path, action_decoder):
+    """``attn_dropout`` drops attention weights in training apart from ``dropout`` and, unset, follows it: with
+    no augmentation a training loss is deterministic when both are 0, not when attention dropout alone is on."""
+    track_dir = save_track_model(tmp_path / "track")
+    for attn_dropout, deterministic in ((None, True), (0.0, True), (0.5, False)):
+        torch.manual_seed(0)
+        policy = make_policy(track_dir, action_decoder=action_decoder, chunk_size=2, dropout=0.0, augment_shift=0,
+                             attn_dropout=attn_dropout).train()  # fmt: skip
+        batch = training_batch(policy)
+        first, second = (policy(batch)[0].item() for _ in range(2))
+        assert (first == second) == deterministic, attn_dropout
+    with pytest.raises(ValueError, match="attn_dropout"):
+        MATEConfig(attn_dropout=1.0)
+
+
 def test_image_encoder_and_its_patch_size_are_checked():
     with pytest.raises(ValueError, match="image_encoder"):
         MATEConfig(image_encoder="vit")

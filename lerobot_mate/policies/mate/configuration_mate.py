@@ -101,7 +101,12 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             LeRobot runs it: 1).
         head_hidden_dim, head_layers: the MLP action head (``action_decoder="mlp"``).
         action_loss: the behaviour-cloning loss on the normalised actions: ``"mse"`` (ATM's) or ``"l1"`` (ACT's).
-        dropout: dropout in both transformers.
+        dropout: FFN dropout in the transformers (both, and the ``"queries"`` decoder).
+        attn_dropout: dropout on their attention weights; None: ``dropout``'s value (ATM: both 0.1). PyTorch's
+            fused CPU attention kernel has no dropout: any value above 0 falls back to the kernel that
+            materialises the attention matrix and samples a mask over it, most of a guided training step at the
+            ``cpu`` benchmark size (``benchmarks/MEASUREMENTS.md``). 0 keeps the fused kernel; it changes the
+            regularisation.
         moe: FFN of the policy transformers (default dense; the trajectory model has its own).
         augment_shift, augment_prob: random-shift augmentation of the policy's frames (not of the
             trajectory model's input).
@@ -146,6 +151,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     head_layers: int = 2
     action_loss: str = "mse"
     dropout: float = 0.1
+    attn_dropout: float | None = None
     moe: MoEConfig = field(default_factory=lambda: MoEConfig(router="none"))
 
     augment_shift: int = 4
@@ -187,6 +193,8 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             raise ValueError(f"`action_loss` must be 'mse' or 'l1', got {self.action_loss!r}.")
         if self.action_decoder not in ("mlp", "queries"):
             raise ValueError(f"`action_decoder` must be 'mlp' or 'queries', got {self.action_decoder!r}.")
+        if self.attn_dropout is not None and not 0.0 <= self.attn_dropout < 1.0:
+            raise ValueError(f"`attn_dropout` must be in [0, 1) or None (as `dropout`), got {self.attn_dropout}.")
         if self.action_decoder_depth < 1:
             raise ValueError(f"`action_decoder_depth` must be >= 1, got {self.action_decoder_depth}.")
         if self.image_encoder not in ("patch", "resnet18"):

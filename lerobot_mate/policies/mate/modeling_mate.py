@@ -276,6 +276,7 @@ class MATEModel(nn.Module):
         ds, dt = cfg.spatial_dim, cfg.temporal_dim
         self.chunk_size, self.action_dim = cfg.chunk_size, action_dim
         grid = cfg.image_size // cfg.patch_size
+        attn_dropout = cfg.dropout if cfg.attn_dropout is None else cfg.attn_dropout
         self.image_encoders = nn.ModuleList(
             PatchEncoder(cfg.patch_size, ds, cfg.stem_channels) if cfg.image_encoder == "patch"
             else ResNetEncoder(cfg.patch_size, ds)
@@ -290,14 +291,14 @@ class MATEModel(nn.Module):
         self.language_embed = nn.Linear(cfg.track_transformer.text_embed_dim, ds) if cfg.use_language_token else None
         self.spatial = Transformer(
             ds, cfg.spatial_depth, cfg.spatial_heads, cfg.spatial_dim_head, cfg.spatial_heads,
-            cfg.spatial_ffn_dim, cfg.dropout, cfg.dropout, cfg.moe,
+            cfg.spatial_ffn_dim, cfg.dropout, attn_dropout, cfg.moe,
         )
         self.spatial_out = nn.Linear(ds, dt)
         self.state_embed = nn.Linear(state_dim, dt) if state_dim else None
         self.action_cls = nn.Parameter(torch.zeros(1, 1, 1, dt))
         self.temporal = Transformer(
             dt, cfg.temporal_depth, cfg.temporal_heads, cfg.temporal_dim_head, cfg.temporal_heads,
-            cfg.temporal_ffn_dim, cfg.dropout, cfg.dropout, cfg.moe,
+            cfg.temporal_ffn_dim, cfg.dropout, attn_dropout, cfg.moe,
         )
         self.register_buffer("time_code", sincos_1d(cfg.n_obs_steps, dt), persistent=False)
         self.head = self.decoder = None
@@ -306,7 +307,7 @@ class MATEModel(nn.Module):
             self.decoder_context = nn.Linear(dt, ds)  # the action token joins the step's tokens in the memory
             self.decoder = Transformer(
                 ds, cfg.action_decoder_depth, cfg.spatial_heads, cfg.spatial_dim_head, cfg.spatial_heads,
-                cfg.spatial_ffn_dim, cfg.dropout, cfg.dropout, cfg.moe,
+                cfg.spatial_ffn_dim, cfg.dropout, attn_dropout, cfg.moe,
             )
             self.action_out = nn.Linear(ds, action_dim)
         else:
