@@ -206,6 +206,10 @@ ATM_POINTS = (("n_random_queries", 1000), ("min_motion", 0.025))
 LONGER_LR1E3_ARMS = (_longer_lr1e3_arm("trackonly", TRACK_ONLY_FLAGS),
                      _longer_lr1e3_arm("atmpoints", label_settings=ATM_POINTS),
                      _longer_lr1e3_arm("atmpoints_trackonly", TRACK_ONLY_FLAGS, label_settings=ATM_POINTS))
+# ... the track loss alone without attention dropout (mate_track's is 0.2): PyTorch's fused CPU attention kernel
+# has none, so with it every stage-1 step runs the kernel that materialises and samples the attention matrix
+TRACKONLY_ATTN0 = _longer_lr1e3_arm("trackonly_attn_dropout0",
+                                    (*TRACK_ONLY_FLAGS, *_flags("track_transformer.", attn_dropout=0.0)))
 
 
 def _stage2_arm(change: str, **policy_values) -> Profile:
@@ -228,6 +232,9 @@ QUERIES_CHUNKS = _stage2_arm("queries_chunks", action_decoder="queries", chunk_s
 
 QUERIES_CHUNKS_ATTN0 = replace(QUERIES_CHUNKS, name="cpu_curves_queries_chunks_attn_dropout0",
                                policy_flags=_set_flags(QUERIES_CHUNKS.policy_flags, attn_dropout=0.0))
+# ... for twice the steps: about the CPU-minutes of QUERIES_CHUNKS' 3200 (its step is 2.3x as costly)
+QUERIES_CHUNKS_ATTN0_STEPS6400 = replace(QUERIES_CHUNKS_ATTN0, name="cpu_curves_queries_chunks_attn_dropout0_steps6400",
+                                         policy_steps=6400, curve_steps=(6400,))
 
 # The trajectory model on every 4th evaluation step, the steps between reuse its prediction (the 3-seed grid's
 # protocol for seeds 1-2, and the demo's)
@@ -325,6 +332,13 @@ PROFILES = {
     # ... and without attention dropout: PyTorch's fused CPU attention kernel has none, so ATM's 0.1 runs the
     # kernel that materialises and samples the attention matrix, most of a guided step's time
     QUERIES_CHUNKS_ATTN0.name: QUERIES_CHUNKS_ATTN0,
+    # ... and the CPU-minutes it saves spent on twice the steps (more epochs of the ten demos)
+    QUERIES_CHUNKS_ATTN0_STEPS6400.name: QUERIES_CHUNKS_ATTN0_STEPS6400,
+    # ... its final checkpoints on the final evaluation seeds, the trajectory model on every 4th step (as
+    # cpu_paired_track_every4_queries_chunks, so its cells pair with those)
+    "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400": replace(
+        _on_final_seeds(QUERIES_CHUNKS_ATTN0_STEPS6400),
+        name="cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400", eval_policy_flags=TRACK_EVERY4),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,
@@ -341,6 +355,7 @@ PROFILES = {
     # ... and on top of it: the track loss alone, ATM's random points, both (and stage 2 on each)
     **{arm.name: arm for arm in LONGER_LR1E3_ARMS},
     **{guided.name: guided for guided in map(_guided_on, LONGER_LR1E3_ARMS)},
+    TRACKONLY_ATTN0.name: TRACKONLY_ATTN0,
     # ... the simulator's exact tracks instead of LK's: how much of stage 1's error the labels cause
     "cpu_track_sim": _stage1_arm("sim", tracker="sim"),
     "paper": Profile(

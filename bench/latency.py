@@ -212,15 +212,21 @@ def train_policy_config(
 ):
     """The ``mate_track`` or ``mate`` config of one benchmark variant; ``preset`` is the trajectory
     model's FFN (for ``mate``, the frozen model at ``track_model_path`` has it); ``changes`` are config fields
-    set on top of the size's (an arm, e.g. ``{"action_decoder": "queries"}``)."""
+    set on top of the size's (an arm, e.g. ``{"action_decoder": "queries"}``; ``mate_track``'s transformer fields as
+    ``track_transformer.<field>``, as on lerobot-train's command line)."""
     from lerobot_mate.policies.mate_track.configuration_mate_track import MATETrackConfig
 
     overrides = profile_overrides(size)
     track = overrides.pop("track_transformer", {})
-    changes = changes or {}
+    changes = dict(changes or {})
+    nested = {key: changes.pop(key) for key in list(changes) if key.startswith("track_transformer.")}
     if policy_type == "mate_track":
+        track.update({key.removeprefix("track_transformer."): value for key, value in nested.items()})
         return MATETrackConfig(device="cpu", track_transformer=TrackTransformerConfig(moe=preset_moe(preset), **track),
                                **changes)  # fmt: skip
+    if nested:
+        raise ValueError(f"{sorted(nested)}: the mate policy's trajectory model is the frozen checkpoint; "
+                         "track_transformer fields are mate_track's")
     return MATEConfig(device="cpu", track_model_path=str(track_model_path), **{**overrides, **changes})
 
 

@@ -146,6 +146,20 @@ def test_training_benchmark_arm_changes_the_sizes_fields():
     assert train_policy_config("mate", "cpu", "baseline").n_obs_steps == 2
 
 
+def test_training_benchmark_arm_changes_the_trajectory_models_transformer():
+    """``--arm NAME track_transformer.attn_dropout=0`` sets mate_track's transformer field and keeps the size's
+    others; on the mate policy (whose trajectory model is a frozen checkpoint) it is refused, naming the field."""
+    from bench.latency import train_policy_config
+
+    config = train_policy_config("mate_track", "cpu", "mate", None, {"track_transformer.attn_dropout": 0.0})
+    transformer = config.track_transformer
+    assert (transformer.attn_dropout, transformer.dropout, transformer.image_size) == (0.0, 0.2, 64)
+    assert transformer.moe.router == "cosine"
+    assert train_policy_config("mate_track", "cpu", "mate").track_transformer.attn_dropout == 0.2
+    with pytest.raises(ValueError, match="track_transformer.attn_dropout"):
+        train_policy_config("mate", "cpu", "baseline", None, {"track_transformer.attn_dropout": 0.0})
+
+
 def test_training_benchmark_rejects_an_arm_field_without_a_value():
     done = subprocess.run([sys.executable, str(REPO / "scripts" / "bench_train.py"), "--arm", "chunks", "chunk_size"],
                           capture_output=True, text=True)  # fmt: skip
