@@ -226,6 +226,13 @@ def _on_final_seeds(curves: Profile) -> Profile:
                    policies_from=curves.name)
 
 
+def _on_final_seeds_track_every4(curves: Profile) -> Profile:
+    """``cpu_paired_track_every4_<arm>``: as ``_on_final_seeds``, with the trajectory model on every 4th step (the
+    3-seed grid's guided protocol, cpu_paired_track_every4), so its cells pair with that grid's."""
+    return replace(_on_final_seeds(curves), name=curves.name.replace("cpu_curves_", "cpu_paired_track_every4_", 1),
+                   eval_policy_flags=TRACK_EVERY4)  # fmt: skip
+
+
 # ACT's decoder with 10-step chunks, temporally ensembled (a study arm below)
 QUERIES_CHUNKS = _stage2_arm("queries_chunks", action_decoder="queries", chunk_size=10, n_action_steps=1,
                              temporal_ensemble_coeff=0.01)
@@ -326,19 +333,15 @@ PROFILES = {
     "cpu_paired_queries_chunks": _on_final_seeds(QUERIES_CHUNKS),
     # ... and with the trajectory model on every 4th step, the protocol of the 3-seed grid's guided rows
     # (cpu_paired_track_every4), so its seeds pair with theirs
-    "cpu_paired_track_every4_queries_chunks": replace(
-        _on_final_seeds(QUERIES_CHUNKS), name="cpu_paired_track_every4_queries_chunks",
-        eval_policy_flags=TRACK_EVERY4),
+    "cpu_paired_track_every4_queries_chunks": _on_final_seeds_track_every4(QUERIES_CHUNKS),
     # ... and without attention dropout: PyTorch's fused CPU attention kernel has none, so ATM's 0.1 runs the
     # kernel that materialises and samples the attention matrix, most of a guided step's time
     QUERIES_CHUNKS_ATTN0.name: QUERIES_CHUNKS_ATTN0,
     # ... and the CPU-minutes it saves spent on twice the steps (more epochs of the ten demos)
     QUERIES_CHUNKS_ATTN0_STEPS6400.name: QUERIES_CHUNKS_ATTN0_STEPS6400,
-    # ... its final checkpoints on the final evaluation seeds, the trajectory model on every 4th step (as
-    # cpu_paired_track_every4_queries_chunks, so its cells pair with those)
-    "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400": replace(
-        _on_final_seeds(QUERIES_CHUNKS_ATTN0_STEPS6400),
-        name="cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400", eval_policy_flags=TRACK_EVERY4),
+    # ... its final checkpoints on the final evaluation seeds, the trajectory model on every 4th step
+    "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400":
+        _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,
