@@ -37,25 +37,47 @@ def dataset_inputs(policy: MATETrackPolicy, dataset, frames: int) -> tuple[torch
 
 
 @torch.no_grad()
-def expert_share_by_modality(policy: MATETrackPolicy, images: torch.Tensor, text: torch.Tensor, queries: torch.Tensor) -> np.ndarray:
-    """Share of each modality's sub-token assignments that each expert receives, per MoE layer.
+def _assignments_by_modality(policy: MATETrackPolicy, images: torch.Tensor, text: torch.Tensor,
+                             queries: torch.Tensor) -> tuple[list[list[torch.Tensor]], int]:
+    """One forward pass; per MoE layer, per modality, the chosen experts as (B, sub-token slots), and the expert count.
 
-    images (B, 3, S, S), text (B, D), queries (B, N, 2) -> array (layers, 3 modalities, experts); each
-    (layer, modality) row sums to 1. Token order is ``[track | image | text]`` (``TrackTransformer``).
+    Token order is ``[track | image | text]`` (``TrackTransformer``); a slot is one (token, sub-token, top-k rank).
     """
     model = policy.model.eval()
     model(images, queries, text)
     num_track = model.num_time_tokens * queries.shape[1]
     spans = (slice(0, num_track), slice(num_track, num_track + model.cfg.num_image_tokens), slice(-1, None))
-    experts = model.cfg.moe.num_experts
-    shares = []
+    layers = []
     for layer in model.transformer.moe_layers:
         index = model.transformer.blocks[layer].ffn.last_routing.expert_index  # (B, L, h, k)
-        counts = [torch.bincount(index[:, span].flatten(), minlength=experts).float() for span in spans]
-        shares.append(torch.stack([c / c.sum().clamp(min=1) for c in counts]).numpy())
-    if not shares:
+        layers.append([index[:, span].flatten(1) for span in spans])
+    if not layers:
         raise ValueError("This trajectory model has no MoE layer (router dense): nothing to analyse.")
-    return np.stack(shares)
+    return layers, model.cfg.moe.num_experts
+
+
+def expert_share_by_modality(policy: MATETrackPolicy, images: torch.Tensor, text: torch.Tensor, queries: torch.Tensor) -> np.ndarray:
+    """Share of each modality's sub-token assignments that each expert receives, per MoE layer.
+
+    images (B, 3, S, S), text (B, D), queries (B, N, 2) -> array (layers, 3 modalities, experts); each
+    (layer, modality) row sums to 1.
+    """
+    layers, experts = _assignments_by_modality(policy, images, text, queries)
+    counts = [[torch.bincount(chosen.flatten(), minlength=experts).float() for chosen in layer] for layer in layers]
+    return np.stack([torch.stack([c / c.sum().clamp(min=1) for c in layer]).numpy() for layer in counts])
+
+
+def routing_position_agreement(policy: MATETrackPolicy, images: torch.Tensor, text: torch.Tensor,
+                               queries: torch.Tensor) -> np.ndarray:
+    """How much of the routing a token's position fixes, whatever the frame: per MoE layer and modality, the share
+    of assignments that go to the expert most often chosen in the same slot across the B frames.
+
+    1.0: the router ignores content (the position decides); the modality's largest expert share
+    (:func:`expert_share_by_modality`) is what a position that says nothing gives. Returns (layers, 3 modalities).
+    """
+    layers, experts = _assignments_by_modality(policy, images, text, queries)
+    return np.array([[float(torch.nn.functional.one_hot(chosen, experts).sum(0).max(-1).values.sum() / chosen.numel())
+                      for chosen in layer] for layer in layers])
 
 
 def _pyplot():

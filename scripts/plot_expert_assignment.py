@@ -4,7 +4,9 @@
         --dataset.root data/suite_videos --out benchmarks/expert_assignment.png
 
 Rows: track-query, image and language sub-tokens; columns: experts; one panel per MoE layer. A row that
-concentrates on a few experts means those experts specialise in that modality.
+concentrates on a few experts means those experts specialise in that modality. It also prints, per layer and
+modality, how much of the routing the token's position fixes across the frames (1.0: content is ignored) beside
+the modality's largest expert share, which is what a position that says nothing gives.
 """
 
 import argparse
@@ -17,7 +19,13 @@ import lerobot_mate  # noqa: F401
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
-from bench.routing_analysis import dataset_inputs, expert_share_by_modality, plot_expert_share  # noqa: E402
+from bench.routing_analysis import (  # noqa: E402
+    MODALITIES,
+    dataset_inputs,
+    expert_share_by_modality,
+    plot_expert_share,
+    routing_position_agreement,
+)
 
 
 def main() -> None:
@@ -30,7 +38,13 @@ def main() -> None:
     args = parser.parse_args()
     policy = MATETrackPolicy.from_pretrained(args.checkpoint)
     dataset = LeRobotDataset(args.repo_id, root=args.root)
-    shares = expert_share_by_modality(policy, *dataset_inputs(policy, dataset, args.frames))
+    inputs = dataset_inputs(policy, dataset, args.frames)
+    shares = expert_share_by_modality(policy, *inputs)
+    agreement = routing_position_agreement(policy, *inputs)
+    print("| MoE layer | " + " | ".join(f"{m}: position agreement (largest share)" for m in MODALITIES) + " |")
+    print("|---" * (1 + len(MODALITIES)) + "|")
+    for layer, (row, share) in enumerate(zip(agreement, shares, strict=True)):
+        print(f"| {layer} | " + " | ".join(f"{a:.2f} ({s.max():.2f})" for a, s in zip(row, share, strict=True)) + " |")
     print(plot_expert_share(shares, args.out))
 
 

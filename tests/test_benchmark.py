@@ -18,7 +18,13 @@ from test_mate_track import tiny_config
 from bench.grid import (EVAL_SEED_START, PROFILES, VALIDATION_SEED_START, VARIANTS, Grid, Suite, _suites,
                         added_flags, checkpoint_every, evaluation_flags)
 from bench.report import load_cells, load_track_models, load_track_reliance, render_report
-from bench.routing_analysis import MODALITIES, expert_share_by_modality, plot_expert_share, plot_routing
+from bench.routing_analysis import (
+    MODALITIES,
+    expert_share_by_modality,
+    plot_expert_share,
+    plot_routing,
+    routing_position_agreement,
+)
 from lerobot_mate.moe import MoEConfig
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 
@@ -352,6 +358,17 @@ def test_expert_share_by_modality_sums_to_one_per_modality(tmp_path):
     assert shares.shape == (2, len(MODALITIES), 4)
     np.testing.assert_allclose(shares.sum(-1), 1.0, rtol=1e-6)
     assert plot_expert_share(shares, tmp_path / "experts.png").is_file()
+
+
+def test_routing_position_agreement_is_one_when_every_frame_is_the_same_and_at_least_the_largest_share_otherwise():
+    policy = MATETrackPolicy(tiny_config(MoEConfig(router="cosine", num_experts=4, top_k=2, sub_tokens=2)))
+    same = routing_position_agreement(policy, torch.rand(1, 3, 32, 32).expand(6, -1, -1, -1),
+                                      torch.randn(1, 384).expand(6, -1), torch.rand(1, 8, 2).expand(6, -1, -1))
+    np.testing.assert_allclose(same, 1.0)
+    inputs = torch.rand(6, 3, 32, 32), torch.randn(6, 384), torch.rand(6, 8, 2)
+    agreement, shares = routing_position_agreement(policy, *inputs), expert_share_by_modality(policy, *inputs)
+    assert agreement.shape == (2, len(MODALITIES)) and (agreement <= 1.0 + 1e-6).all()
+    assert (agreement >= shares.max(-1) - 1e-6).all()  # per slot the modal expert holds at least the average share
 
 
 def test_toy_pingpong_cell_reports_the_return_rate(tmp_path):
