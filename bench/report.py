@@ -52,9 +52,8 @@ FIGURES = {
     "routing_load_noaux.png": "Fig. 4 layout without the load-balancing loss (aux_loss_coef = 0): cosine router "
     "without and with T/N, and MM-MoE vs MATE.",
     "expert_assignment.png": "Share of each modality's sub-token assignments that each expert of MATE's "
-    "trajectory model receives (0.25 = no preference among 4 experts). Within a modality the slot decides: 95-100% "
-    "of track and image assignments go to the expert their slot gets most often across frames "
-    "(`scripts/plot_expert_assignment.py` prints it; MEASUREMENTS.md, routing by position).",
+    "trajectory model receives (0.25 = no preference among 4 experts); `scripts/plot_expert_assignment.py` also "
+    "prints how far routing follows content within a modality (MEASUREMENTS.md, position agreement).",
     "learning_curves.png": "Validation success (95% band over the episodes) against stage-2 training CPU-minutes "
     "(`cpu_curves`, `scripts/plot_learning_curves.py`).",
 }

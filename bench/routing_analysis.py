@@ -80,6 +80,31 @@ def routing_position_agreement(policy: MATETrackPolicy, images: torch.Tensor, te
                       for chosen in layer] for layer in layers])
 
 
+def image_agreement_by_patch_change(policy: MATETrackPolicy, images: torch.Tensor, text: torch.Tensor,
+                                    queries: torch.Tensor, edges: tuple[float, ...] = (0.02, 0.05, 0.1)
+                                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Position agreement of the image sub-tokens, split by how far each patch is from its slot's usual content.
+
+    A fixed camera shows much the same at most patches in every frame, so a high position agreement alone cannot
+    tell a router that ignores content from content that does not change. Here each (frame, patch) is binned by its
+    mean absolute pixel difference ([0, 1] scale) from the slot's median patch over the frames, bin edges ``edges``;
+    a router that reads content agrees less on the patches that changed. Returns agreement (layers, bins) and the
+    number of (frame, patch) pairs per bin.
+    """
+    layers, _ = _assignments_by_modality(policy, images, text, queries)
+    p = policy.model.cfg.patch_size
+    patches = images.unfold(2, p, p).unfold(3, p, p).permute(0, 2, 3, 1, 4, 5).flatten(3).flatten(1, 2)  # (B, P, 3p^2)
+    change = (patches - patches.median(0).values).abs().mean(-1)  # (B, P)
+    bins = torch.bucketize(change, torch.tensor(edges))
+    counts = np.array([int((bins == b).sum()) for b in range(len(edges) + 1)])
+    agreement = []
+    for layer in layers:
+        chosen = layer[1].view(*change.shape, -1)  # (B, P, sub-token slots of a patch)
+        agrees = (chosen == torch.mode(chosen, dim=0).values).float().mean(-1)  # (B, P)
+        agreement.append([float(agrees[bins == b].mean()) if counts[b] else float("nan") for b in range(len(counts))])
+    return np.array(agreement), counts
+
+
 def _pyplot():
     import matplotlib
 

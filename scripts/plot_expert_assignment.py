@@ -6,13 +6,15 @@
 Rows: track-query, image and language sub-tokens; columns: experts; one panel per MoE layer. A row that
 concentrates on a few experts means those experts specialise in that modality. It also prints, per layer and
 modality, how much of the routing the token's position fixes across the frames (1.0: content is ignored) beside
-the modality's largest expert share, which is what a position that says nothing gives.
+the modality's largest expert share, which is what a position that says nothing gives; and, since a fixed
+camera shows much the same at most patches, the image tokens' agreement split by how much each patch changed.
 """
 
 import argparse
 import sys
 from pathlib import Path
 
+import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 import lerobot_mate  # noqa: F401
@@ -23,6 +25,7 @@ from bench.routing_analysis import (  # noqa: E402
     MODALITIES,
     dataset_inputs,
     expert_share_by_modality,
+    image_agreement_by_patch_change,
     plot_expert_share,
     routing_position_agreement,
 )
@@ -35,8 +38,13 @@ def main() -> None:
     parser.add_argument("--dataset.repo_id", dest="repo_id", default="local/dataset")
     parser.add_argument("--frames", type=int, default=32)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/expert_assignment.png"))
+    parser.add_argument("--untrained_seed", type=int, default=None,
+                        help="analyse the checkpoint's config with fresh weights from this seed (the untrained reference)")
     args = parser.parse_args()
     policy = MATETrackPolicy.from_pretrained(args.checkpoint)
+    if args.untrained_seed is not None:
+        torch.manual_seed(args.untrained_seed)
+        policy = MATETrackPolicy(policy.config)
     dataset = LeRobotDataset(args.repo_id, root=args.root)
     inputs = dataset_inputs(policy, dataset, args.frames)
     shares = expert_share_by_modality(policy, *inputs)
@@ -45,6 +53,14 @@ def main() -> None:
     print("|---" * (1 + len(MODALITIES)) + "|")
     for layer, (row, share) in enumerate(zip(agreement, shares, strict=True)):
         print(f"| {layer} | " + " | ".join(f"{a:.2f} ({s.max():.2f})" for a, s in zip(row, share, strict=True)) + " |")
+    edges = (0.02, 0.05, 0.1)
+    by_change, counts = image_agreement_by_patch_change(policy, *inputs, edges=edges)
+    bounds = [0.0, *edges, 1.0]
+    print("\n| MoE layer | " + " | ".join(f"image, patch change {lo:g}-{hi:g} ({n} patches)"
+                                       for lo, hi, n in zip(bounds, bounds[1:], counts, strict=False)) + " |")
+    print("|---" * (1 + len(counts)) + "|")
+    for layer, row in enumerate(by_change):
+        print(f"| {layer} | " + " | ".join(f"{a:.2f}" for a in row) + " |")
     print(plot_expert_share(shares, args.out))
 
 

@@ -21,6 +21,7 @@ from bench.report import load_cells, load_track_models, load_track_reliance, ren
 from bench.routing_analysis import (
     MODALITIES,
     expert_share_by_modality,
+    image_agreement_by_patch_change,
     plot_expert_share,
     plot_routing,
     routing_position_agreement,
@@ -369,6 +370,18 @@ def test_routing_position_agreement_is_one_when_every_frame_is_the_same_and_at_l
     agreement, shares = routing_position_agreement(policy, *inputs), expert_share_by_modality(policy, *inputs)
     assert agreement.shape == (2, len(MODALITIES)) and (agreement <= 1.0 + 1e-6).all()
     assert (agreement >= shares.max(-1) - 1e-6).all()  # per slot the modal expert holds at least the average share
+
+
+def test_image_agreement_by_patch_change_bins_the_patches_that_differ_from_their_slots_usual_content():
+    policy = MATETrackPolicy(tiny_config(MoEConfig(router="cosine", num_experts=4, top_k=2, sub_tokens=2)))
+    images = torch.zeros(6, 3, 32, 32)
+    images[0] = 1.0  # every patch of frame 0 differs by 1.0 from its slot's median (0)
+    agreement, counts = image_agreement_by_patch_change(policy, images, torch.randn(1, 384).expand(6, -1),
+                                                        torch.rand(1, 8, 2).expand(6, -1, -1))
+    patches = policy.model.cfg.num_image_tokens
+    assert counts.tolist() == [5 * patches, 0, 0, patches]
+    np.testing.assert_allclose(agreement[:, 0], 1.0)  # five identical frames: the slot's usual expert every time
+    assert np.isnan(agreement[:, 1:3]).all() and agreement.shape == (2, 4)
 
 
 def test_toy_pingpong_cell_reports_the_return_rate(tmp_path):
