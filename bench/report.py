@@ -137,8 +137,12 @@ def _orderings(chosen: list[dict], suite: str) -> list[str]:
                                     op, paired=paired)  # fmt: skip
         d = result.difference
         how = "paired episodes" if paired else "episodes unpaired (old protocol)"
+        # one seed's interval holds the episodes' noise only, not the training-seed spread (about 5 points sd on
+        # MetaWorld: `python -m bench.stats --cells benchmarks/cells`)
+        caveat = "; one training seed, so the seed spread is not in the interval" if len(seeds) == 1 else ""
         lines.append(f"- {text}: **{result.verdict}** ({a} - {b} = {d.mean:+.1f} points, 95% interval "
-                     f"[{d.low:+.1f}, {d.high:+.1f}]; {len(seeds)} seed(s) x {result.episodes} episodes per task, {how}).")  # fmt: skip
+                     f"[{d.low:+.1f}, {d.high:+.1f}]; {len(seeds)} seed(s) x {result.episodes} episodes per task, "
+                     f"{how}{caveat}).")  # fmt: skip
     return lines
 
 

@@ -260,7 +260,10 @@ def test_report_judges_old_protocol_cells_on_their_rates_and_labels_them():
     assert "2 seed(s) x 5 episodes per task, episodes unpaired (old protocol))" in close
     assert "**holds** (mate - baseline = +100.0 points, 95% interval [+100.0, +100.0]" in report(
         mate=(100.0, 100.0), baseline=(0.0, 0.0))
-    assert "1 seed(s) x 5 episodes" in report(mate=(100.0,), baseline=(0.0, 0.0))
+    one_seed = report(mate=(100.0,), baseline=(0.0, 0.0))
+    assert "1 seed(s) x 5 episodes per task, episodes unpaired (old protocol); one training seed, so the seed " \
+           "spread is not in the interval)" in one_seed
+    assert "training seed, so the seed spread" not in close
 
 
 def test_report_compares_budgets_over_the_seeds_run_at_each():
