@@ -12,6 +12,7 @@ import torch
 from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 
 MODALITIES = ("track query", "image", "language")
+PATCH_CHANGE_EDGES = (0.02, 0.05, 0.1)  # mean absolute pixel difference from a slot's median patch, [0, 1] scale
 
 
 def read_telemetry(path: str | Path) -> dict[str, np.ndarray]:
@@ -72,8 +73,9 @@ def routing_position_agreement(policy: MATETrackPolicy, images: torch.Tensor, te
     """How much of the routing a token's position fixes, whatever the frame: per MoE layer and modality, the share
     of assignments that go to the expert most often chosen in the same slot across the B frames.
 
-    1.0: the router ignores content (the position decides); the modality's largest expert share
-    (:func:`expert_share_by_modality`) is what a position that says nothing gives. Returns (layers, 3 modalities).
+    1.0: the slot alone predicts the expert (either the router ignores content or the content at that slot does not
+    change: :func:`image_agreement_by_patch_change` tells the two apart); the modality's largest expert share
+    (:func:`expert_share_by_modality`) is what a slot that says nothing gives. Returns (layers, 3 modalities).
     """
     layers, experts = _assignments_by_modality(policy, images, text, queries)
     return np.array([[float(torch.nn.functional.one_hot(chosen, experts).sum(0).max(-1).values.sum() / chosen.numel())
@@ -81,7 +83,7 @@ def routing_position_agreement(policy: MATETrackPolicy, images: torch.Tensor, te
 
 
 def image_agreement_by_patch_change(policy: MATETrackPolicy, images: torch.Tensor, text: torch.Tensor,
-                                    queries: torch.Tensor, edges: tuple[float, ...] = (0.02, 0.05, 0.1)
+                                    queries: torch.Tensor, edges: tuple[float, ...] = PATCH_CHANGE_EDGES
                                     ) -> tuple[np.ndarray, np.ndarray]:
     """Position agreement of the image sub-tokens, split by how far each patch is from its slot's usual content.
 

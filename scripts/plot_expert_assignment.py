@@ -5,7 +5,7 @@
 
 Rows: track-query, image and language sub-tokens; columns: experts; one panel per MoE layer. A row that
 concentrates on a few experts means those experts specialise in that modality. It also prints, per layer and
-modality, how much of the routing the token's position fixes across the frames (1.0: content is ignored) beside
+modality, how much of the routing the token's slot fixes across the frames (1.0: the slot alone predicts the expert) beside
 the modality's largest expert share, which is what a position that says nothing gives; and, since a fixed
 camera shows much the same at most patches, the image tokens' agreement split by how much each patch changed.
 """
@@ -23,6 +23,7 @@ from lerobot_mate.policies.mate_track.modeling_mate_track import MATETrackPolicy
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 from bench.routing_analysis import (  # noqa: E402
     MODALITIES,
+    PATCH_CHANGE_EDGES,
     dataset_inputs,
     expert_share_by_modality,
     image_agreement_by_patch_change,
@@ -53,9 +54,8 @@ def main() -> None:
     print("|---" * (1 + len(MODALITIES)) + "|")
     for layer, (row, share) in enumerate(zip(agreement, shares, strict=True)):
         print(f"| {layer} | " + " | ".join(f"{a:.2f} ({s.max():.2f})" for a, s in zip(row, share, strict=True)) + " |")
-    edges = (0.02, 0.05, 0.1)
-    by_change, counts = image_agreement_by_patch_change(policy, *inputs, edges=edges)
-    bounds = [0.0, *edges, 1.0]
+    by_change, counts = image_agreement_by_patch_change(policy, *inputs)
+    bounds = [0.0, *PATCH_CHANGE_EDGES, 1.0]
     print("\n| MoE layer | " + " | ".join(f"image, patch change {lo:g}-{hi:g} ({n} patches)"
                                        for lo, hi, n in zip(bounds, bounds[1:], counts, strict=False)) + " |")
     print("|---" * (1 + len(counts)) + "|")
