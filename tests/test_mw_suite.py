@@ -169,3 +169,19 @@ def test_expert_row_records_success_and_steps_per_seed():
     assert all(1 <= steps <= 150 for steps in result["steps_to_success"])
     short = evaluate_mw_expert("button-press-v3", [1000], episode_length=min(result["steps_to_success"]) - 1)
     assert short["success"] == [0] and short["steps_to_success"] == [None]
+
+
+@pytest.mark.parametrize("task", ["push-v3", "pick-place-v3"])
+def test_the_reset_frame_draws_the_goal_where_the_episode_puts_it(task):
+    """The goal marker is the only sign of push's and pick-place's goal in the images: the first frame of an
+    episode must show this episode's goal, not a stale position."""
+    import mujoco
+
+    env = MWSuiteEnv(task=task, image_size=16, cameras=("corner",), n_ground_truth_points=0)
+    try:
+        goal = mujoco.mj_name2id(env._mw.model, mujoco.mjtObj.mjOBJ_SITE, "goal")
+        for seed in (1000, 1001):
+            env.reset(seed=seed)
+            np.testing.assert_allclose(env._mw.data.site_xpos[goal], env.metaworld_obs[-3:], atol=1e-6)
+    finally:
+        env.close()

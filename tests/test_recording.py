@@ -2,6 +2,7 @@
 atomic outputs."""
 
 import functools
+import json
 import os
 import subprocess
 import sys
@@ -122,3 +123,30 @@ def test_a_failed_recording_keeps_the_previous_datasets(tiny_suite):
     with pytest.raises(RuntimeError, match="expert crashed"):
         record_expert_datasets(make_env, broken_expert, [TASK], root, "tiny", n_demos=2, n_videos=2, overwrite=True)
     assert contents() == before and sorted(p.name for p in root.iterdir()) == ["tiny_demos", "tiny_videos"]
+
+
+def test_the_placement_check_replays_the_recorded_demos_and_refuses_other_settings(tiny_suite, tmp_path, monkeypatch):
+    """scripts/placement_coverage.py reads where each demo started by replaying the recording; it checks the replay
+    against the dataset and names the dataset when the recording's settings were different."""
+    import runpy
+
+    root, _, _ = tiny_suite
+    seeds = list(range(1000, 1006))
+    cell = tmp_path / "cell.json"
+    cell.write_text(json.dumps({"per_episode": {TASK: {"seeds": seeds, "success": [1, 1, 0, 1, 0, 0]}}}))
+    output = tmp_path / "placements.json"
+
+    def run(*flags):
+        monkeypatch.setattr(sys, "argv", ["placement_coverage.py", "--cells", str(cell), "--n_demos=2",
+                                          f"--demos_root={root / 'tiny_demos'}", f"--output={output}", *flags])
+        runpy.run_path(str(REPO / "scripts" / "placement_coverage.py"), run_name="__main__")
+
+    run()
+    result = json.loads(output.read_text())["tasks"][TASK]
+    demos = LeRobotDataset("local/tiny_demos", root=root / "tiny_demos")
+    assert result["demo_lengths"] == [demos.meta.episodes[i]["length"] for i in range(2)]
+    placements = np.array(result["demo_placements"])
+    assert placements.shape == (2, 5) and not np.array_equal(placements[0], placements[1])
+    assert len(result["nearest_demo_m"]) == len(seeds) and len(result["groups"]) == 1
+    with pytest.raises(SystemExit, match="tiny_demos: the replay does not reproduce"):
+        run("--record_seed=1")

@@ -289,3 +289,16 @@ def test_study_judges_each_arm_against_its_reference_run_paired_on_the_validatio
     assert "what each change buys" in table
     assert ("| `cpu_curves_chunks`: `chunk_size=10`, `n_action_steps=1`, `temporal_ensemble_coeff=0.01` | mate, 0 | "
             "400 | 75.0 [") in table and "| 21 / 20 |" in table and "+50.0 [" in table
+
+
+def test_the_coverage_split_sees_success_that_falls_with_distance_and_none_where_it_does_not():
+    from bench.placements import near_far
+
+    distance = np.linspace(0.0, 0.1, 60)
+    falling = np.tile((distance < 0.05).astype(float), (3, 1))  # success only near the demos
+    split = near_far(falling, distance)
+    assert (split["near"], split["far"]) == (100.0, 0.0) and split["low"] > 0
+    flat = bernoulli(0.5, shape=(3, 60))
+    assert near_far(flat, distance)["low"] < 0 < near_far(flat, distance)["high"]
+    with pytest.raises(ValueError, match="placements"):
+        near_far(falling, distance[:10])

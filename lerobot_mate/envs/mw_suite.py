@@ -207,6 +207,11 @@ class MWSuiteEnv(gym.Env):
         self._gt_rng = np.random.default_rng(episode_seed)
         self._gt_geoms = self._gt_local = None
         self.metaworld_obs, _ = self._mw.reset()
+        # MetaWorld moves the goal's marker (a site) after its last forward pass, so without this the reset frame
+        # draws the marker at a stale position, not this episode's goal; the frames after a step are right.
+        import mujoco
+
+        mujoco.mj_forward(self._mw.model, self._mw.data)
         self._steps = 0
         return self._observation(), {"is_success": False}
 
