@@ -23,7 +23,7 @@ def demo_placements(task: str, n_demos: int, seed: int = 0, action_noise: float 
     import gymnasium as gym
 
     from lerobot_mate.envs.mw_suite import MWSuiteEnv, make_mw_expert
-    from lerobot_mate.recording import episode_seed, rollout
+    from lerobot_mate.recording import MAX_ATTEMPTS_PER_EPISODE, episode_seed, rollout
 
     class StartPlacement(gym.Wrapper):
         """Keeps the placement of the latest reset: rollout resets the env itself."""
@@ -39,7 +39,7 @@ def demo_placements(task: str, n_demos: int, seed: int = 0, action_noise: float 
     try:
         attempt = 0
         while len(placements) < n_demos:
-            if attempt >= 5 * n_demos:  # the recording's own limit (max_attempts_per_episode)
+            if attempt >= MAX_ATTEMPTS_PER_EPISODE * n_demos:
                 raise RuntimeError(f"the expert of {task!r} succeeded in only {len(placements)} of {attempt} rollouts")
             episode = rollout(recorded, expert, episode_seed(seed, task, "demos", attempt), action_noise, task,
                               with_actions=True)  # fmt: skip

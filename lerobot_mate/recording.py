@@ -56,6 +56,8 @@ from tqdm.auto import tqdm
 
 GROUND_TRUTH_DIR = "ground_truth_tracks"
 SPLITS = ("demos", "videos")
+MAX_ATTEMPTS_PER_EPISODE = 5
+"""Rollouts per wanted episode before a recording gives up on a task (its expert is too unreliable)."""
 
 Policy = Callable[[dict[str, Any]], np.ndarray]
 
@@ -267,7 +269,7 @@ def record_expert_datasets(
     action_noise: float = 0.1,
     fps: int | None = None,
     overwrite: bool = False,
-    max_attempts_per_episode: int = 5,
+    max_attempts_per_episode: int = MAX_ATTEMPTS_PER_EPISODE,
     robot_type: str | None = None,
     vcodec: str = "libsvtav1",
 ) -> dict[str, LeRobotDataset]:

@@ -91,10 +91,11 @@ def main() -> None:
                   f"{split['difference']:+.1f} [{split['low']:+.1f}, {split['high']:+.1f}] |")
         results[task] = {"groups": splits, "demo_placements": demos.tolist(), "demo_lengths": lengths,
                          "eval_placements": evals.tolist(), "nearest_demo_m": distance.tolist()}  # fmt: skip
-    for task in tasks if args.image_sizes else []:
-        # the first frames of ten placements: how much of a placement each camera shows at each size
-        results[task]["pixels_changed"] = {size: pixels_changed(task, seeds[:10], size) for size in args.image_sizes}
     if args.image_sizes:
+        for task in tasks:
+            # the first frames of ten placements: how much of a placement each camera shows at each size
+            results[task]["pixels_changed"] = {size: pixels_changed(task, seeds[:10], size)
+                                               for size in args.image_sizes}
         cameras = list(results[tasks[0]]["pixels_changed"][args.image_sizes[0]])
         print("\n| task | image size | " + " | ".join(f"{camera}: pixels that differ" for camera in cameras) + " |")
         print("|---|---|" + "---|" * len(cameras))
