@@ -242,6 +242,9 @@ QUERIES_CHUNKS_ATTN0 = replace(QUERIES_CHUNKS, name="cpu_curves_queries_chunks_a
 # ... for twice the steps: about the CPU-minutes of QUERIES_CHUNKS' 3200 (its step is 2.3x as costly)
 QUERIES_CHUNKS_ATTN0_STEPS6400 = replace(QUERIES_CHUNKS_ATTN0, name="cpu_curves_queries_chunks_attn_dropout0_steps6400",
                                          policy_steps=6400, curve_steps=(6400,))
+# ... for four times the steps: about the CPU-minutes of LeRobot ACT for 6400 steps
+QUERIES_CHUNKS_ATTN0_STEPS12800 = replace(QUERIES_CHUNKS_ATTN0_STEPS6400, policy_steps=12800, curve_steps=(12800,),
+                                          name="cpu_curves_queries_chunks_attn_dropout0_steps12800")
 
 # The trajectory model on every 4th evaluation step, the steps between reuse its prediction (the 3-seed grid's
 # protocol for seeds 1-2, and the demo's)
@@ -342,6 +345,15 @@ PROFILES = {
     # ... its final checkpoints on the final evaluation seeds, the trajectory model on every 4th step
     "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400":
         _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400),
+    # ... the same policies in the env whose first frame draws the episode's goal marker (MWSuiteEnv.reset's
+    # forward pass, added after they were evaluated): what that fix changes, apart from the policy
+    "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix": replace(
+        _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400),
+        name="cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix"),
+    # ... and the recipe for 12800 steps, on the final evaluation seeds
+    QUERIES_CHUNKS_ATTN0_STEPS12800.name: QUERIES_CHUNKS_ATTN0_STEPS12800,
+    "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps12800":
+        _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS12800),
     # Does a trajectory model that learned more motion give the policy tracks it reads? The policies on it, and
     # the same probe with the first frame's tracks only (k = 150, as above).
     CURVES_TRACK_LR1E3_STEPS1600.name: CURVES_TRACK_LR1E3_STEPS1600,

@@ -73,8 +73,8 @@ def nearest_distance(points: np.ndarray, references: np.ndarray) -> np.ndarray:
 
 
 def near_far(success: np.ndarray, distance: np.ndarray, replicates: int = 10_000, seed: int = 0) -> dict:
-    """Success (%) of the third of the placements nearest the demos, of the farthest third, and near - far with a
-    95% bootstrap interval over the placements (each third resampled on its own).
+    """Success (%) of the third of the placements nearest the demos, of the farthest third, and near - far, each
+    with a 95% bootstrap interval over the placements (each third resampled on its own).
 
     ``success``: (cells, placements) 0/1, the same placements in every row; a placement's rate pools the rows."""
     rate = np.asarray(success, dtype=float).mean(axis=0)
@@ -86,11 +86,13 @@ def near_far(success: np.ndarray, distance: np.ndarray, replicates: int = 10_000
     order = np.argsort(distance, kind="stable")
     near, far = order[:third], order[-third:]
     rng = np.random.default_rng(seed)
-    draws = (rate[rng.choice(near, (replicates, third))].mean(axis=1)
-             - rate[rng.choice(far, (replicates, third))].mean(axis=1))  # fmt: skip
-    low, high = np.percentile(draws, [2.5, 97.5])
-    return {"near": 100 * rate[near].mean(), "far": 100 * rate[far].mean(),
-            "difference": 100 * (rate[near].mean() - rate[far].mean()), "low": 100 * low, "high": 100 * high,
+    near_draws = rate[rng.choice(near, (replicates, third))].mean(axis=1)
+    far_draws = rate[rng.choice(far, (replicates, third))].mean(axis=1)
+    (near_low, near_high), (far_low, far_high), (low, high) = (
+        100 * np.percentile(draws, [2.5, 97.5]) for draws in (near_draws, far_draws, near_draws - far_draws))
+    return {"near": 100 * rate[near].mean(), "near_low": near_low, "near_high": near_high,
+            "far": 100 * rate[far].mean(), "far_low": far_low, "far_high": far_high,
+            "difference": 100 * (rate[near].mean() - rate[far].mean()), "low": low, "high": high,
             "near_below_m": float(distance[order[third - 1]]),
             "far_above_m": float(distance[order[-third]])}  # fmt: skip
 

@@ -9,7 +9,7 @@ The demos' placements are replayed from the recording's seeds (``--record_seed``
 the datasets were recorded with; the grid records with 0 and 0.1); ``--demos_root`` checks the replay against the
 recorded dataset (each demo's length) and refuses a mismatch. Each ``--cells`` is a group: a placement's success
 pools the group's cells (all cells must be evaluated on the same seeds). Prints, per task and group: the near
-third's and the far third's success and near - far with a 95% bootstrap interval over the placements; with
+third's and the far third's success and near - far, each with a 95% bootstrap interval over the placements; with
 ``--image_sizes``, per task, camera and size, how many pixels the first frames of two placements differ in (the
 median over ten consecutive evaluation seeds). Writes it all as JSON with the placements and distances.
 """
@@ -71,7 +71,7 @@ def main() -> None:
     recorded = recorded_lengths(args.demos_root) if args.demos_root else None
     results = {}
     print(f"{len(seeds)} placements per task; a placement's success pools its group's cells")
-    print("| task | group | near third: distance, success % | far third: distance, success % "
+    print("| task | group | near third: distance, success % [95%] | far third: distance, success % [95%] "
           "| near - far [95% interval] |")
     print("|---|---|---|---|---|")
     for task in tasks:
@@ -87,7 +87,9 @@ def main() -> None:
             split = near_far(np.array([cell["per_episode"][task]["success"] for cell in cells]), distance)
             splits.append(split)
             print(f"| {task} | {number} ({len(cells)} cells) | < {100 * split['near_below_m']:.1f} cm: "
-                  f"{split['near']:.1f} | > {100 * split['far_above_m']:.1f} cm: {split['far']:.1f} | "
+                  f"{split['near']:.1f} [{split['near_low']:.1f}, {split['near_high']:.1f}] | "
+                  f"> {100 * split['far_above_m']:.1f} cm: {split['far']:.1f} [{split['far_low']:.1f}, "
+                  f"{split['far_high']:.1f}] | "
                   f"{split['difference']:+.1f} [{split['low']:+.1f}, {split['high']:+.1f}] |")
         results[task] = {"groups": splits, "demo_placements": demos.tolist(), "demo_lengths": lengths,
                          "eval_placements": evals.tolist(), "nearest_demo_m": distance.tolist()}  # fmt: skip

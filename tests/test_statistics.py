@@ -298,7 +298,12 @@ def test_the_coverage_split_sees_success_that_falls_with_distance_and_none_where
     falling = np.tile((distance < 0.05).astype(float), (3, 1))  # success only near the demos
     split = near_far(falling, distance)
     assert (split["near"], split["far"]) == (100.0, 0.0) and split["low"] > 0
+    # each third's interval: a third that always succeeds (or never) has nothing to resample
+    assert (split["near_low"], split["near_high"], split["far_low"], split["far_high"]) == (100.0, 100.0, 0.0, 0.0)
     flat = bernoulli(0.5, shape=(3, 60))
-    assert near_far(flat, distance)["low"] < 0 < near_far(flat, distance)["high"]
+    flat_split = near_far(flat, distance)
+    assert flat_split["low"] < 0 < flat_split["high"]
+    assert flat_split["near_low"] < flat_split["near"] < flat_split["near_high"]
+    assert flat_split["far_low"] < flat_split["far"] < flat_split["far_high"]
     with pytest.raises(ValueError, match="placements"):
         near_far(falling, distance[:10])
