@@ -246,6 +246,18 @@ QUERIES_CHUNKS_ATTN0_STEPS6400 = replace(QUERIES_CHUNKS_ATTN0, name="cpu_curves_
 QUERIES_CHUNKS_ATTN0_STEPS12800 = replace(QUERIES_CHUNKS_ATTN0_STEPS6400, policy_steps=12800, curve_steps=(12800,),
                                           name="cpu_curves_queries_chunks_attn_dropout0_steps12800")
 
+# 128-px frames (ATM's and DP3's size) with 16-px patches: the token count of 64 px with 8-px patches, four times the
+# pixels a placement changes in the corner camera (benchmarks/MEASUREMENTS.md); recorded and stage 1 trained anew
+PX128 = replace(CPU, name="cpu_paired_128px", image_size=128, policies_from=None,
+                track_flags=_set_flags(CPU.track_flags, **{"track_transformer.image_size": 128,
+                                                           "track_transformer.patch_size": 16}),
+                policy_flags=_set_flags(CPU.policy_flags, image_size=128, patch_size=16))  # fmt: skip
+# ... and the 6400-step recipe's stage 2 on its frames and trajectory models
+QUERIES_CHUNKS_ATTN0_STEPS6400_128PX = replace(
+    QUERIES_CHUNKS_ATTN0_STEPS6400, name="cpu_curves_queries_chunks_attn_dropout0_steps6400_128px", image_size=128,
+    stage1_from=PX128.name, track_flags=PX128.track_flags,
+    policy_flags=_set_flags(QUERIES_CHUNKS_ATTN0_STEPS6400.policy_flags, image_size=128, patch_size=16))
+
 # The trajectory model on every 4th evaluation step, the steps between reuse its prediction (the 3-seed grid's
 # protocol for seeds 1-2, and the demo's)
 TRACK_EVERY4 = _flags("", track_update_every=4)
@@ -350,6 +362,11 @@ PROFILES = {
     "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix": replace(
         _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400),
         name="cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix"),
+    # ... on 128-px frames: its stage 1 (``--track_models_only``), stage 2, and the final evaluation seeds
+    PX128.name: PX128,
+    QUERIES_CHUNKS_ATTN0_STEPS6400_128PX.name: QUERIES_CHUNKS_ATTN0_STEPS6400_128PX,
+    "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_128px":
+        _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400_128PX),
     # ... and the recipe for 12800 steps, on the final evaluation seeds
     QUERIES_CHUNKS_ATTN0_STEPS12800.name: QUERIES_CHUNKS_ATTN0_STEPS12800,
     "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps12800":
