@@ -248,15 +248,16 @@ QUERIES_CHUNKS_ATTN0_STEPS12800 = replace(QUERIES_CHUNKS_ATTN0_STEPS6400, policy
 
 # 128-px frames (ATM's and DP3's size) with 16-px patches: the token count of 64 px with 8-px patches, four times the
 # pixels a placement changes in the corner camera (benchmarks/MEASUREMENTS.md); recorded and stage 1 trained anew
+FRAMES_128PX = {"image_size": 128, "patch_size": 16}
 PX128 = replace(CPU, name="cpu_paired_128px", image_size=128, policies_from=None,
-                track_flags=_set_flags(CPU.track_flags, **{"track_transformer.image_size": 128,
-                                                           "track_transformer.patch_size": 16}),
-                policy_flags=_set_flags(CPU.policy_flags, image_size=128, patch_size=16))  # fmt: skip
+                track_flags=_set_flags(CPU.track_flags,
+                                       **{f"track_transformer.{key}": value for key, value in FRAMES_128PX.items()}),
+                policy_flags=_set_flags(CPU.policy_flags, **FRAMES_128PX))  # fmt: skip
 # ... and the 6400-step recipe's stage 2 on its frames and trajectory models
 QUERIES_CHUNKS_ATTN0_STEPS6400_128PX = replace(
     QUERIES_CHUNKS_ATTN0_STEPS6400, name="cpu_curves_queries_chunks_attn_dropout0_steps6400_128px", image_size=128,
     stage1_from=PX128.name, track_flags=PX128.track_flags,
-    policy_flags=_set_flags(QUERIES_CHUNKS_ATTN0_STEPS6400.policy_flags, image_size=128, patch_size=16))
+    policy_flags=_set_flags(QUERIES_CHUNKS_ATTN0_STEPS6400.policy_flags, **FRAMES_128PX))
 
 # The trajectory model on every 4th evaluation step, the steps between reuse its prediction (the 3-seed grid's
 # protocol for seeds 1-2, and the demo's)

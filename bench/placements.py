@@ -90,9 +90,10 @@ def near_far(success: np.ndarray, distance: np.ndarray, replicates: int = 10_000
     far_draws = rate[rng.choice(far, (replicates, third))].mean(axis=1)
     (near_low, near_high), (far_low, far_high), (low, high) = (
         100 * np.percentile(draws, [2.5, 97.5]) for draws in (near_draws, far_draws, near_draws - far_draws))
-    return {"near": 100 * rate[near].mean(), "near_low": near_low, "near_high": near_high,
-            "far": 100 * rate[far].mean(), "far_low": far_low, "far_high": far_high,
-            "difference": 100 * (rate[near].mean() - rate[far].mean()), "low": low, "high": high,
+    near_rate, far_rate = 100 * rate[near].mean(), 100 * rate[far].mean()
+    return {"near": near_rate, "near_low": near_low, "near_high": near_high,
+            "far": far_rate, "far_low": far_low, "far_high": far_high,
+            "difference": near_rate - far_rate, "low": low, "high": high,
             "near_below_m": float(distance[order[third - 1]]),
             "far_above_m": float(distance[order[-third]])}  # fmt: skip
 
