@@ -247,7 +247,8 @@ def measure_training(
     """Samples/s of training steps made the way ``lerobot-train`` makes them (``make_dataset``, its DataLoader,
     the policy's pre-processor, forward + backward + clip + AdamW step), with the time spent waiting for the
     loader, in the pre-processor and in compute kept apart, and the trajectory model's share of compute
-    (``mate``: the frames the training-time track cache has not seen yet). Peak memory is the process's."""
+    (``mate``: the frames the training-time track cache has not seen yet), and the minor page faults of compute
+    (memory the allocator mapped anew, which the kernel zeroes). Peak memory is the process's."""
     import resource
 
     from lerobot.configs.default import DatasetConfig
@@ -272,6 +273,7 @@ def measure_training(
     rss_before_mb = _rss_mb()
 
     times: dict[str, list[float]] = {k: [] for k in ("loader", "preprocessor", "compute", "compute_cpu", "track_model")}
+    page_faults: list[int] = []
     batches = iter(())
     for step in range(warmup + steps):
         start = time.perf_counter()
@@ -284,6 +286,7 @@ def measure_training(
         batch = preprocessor(batch)
         track_watch.seconds = 0.0
         computing, cpu_start = time.perf_counter(), time.process_time()
+        faults_start = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
         loss, _ = policy.forward(batch)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), config.optimizer_grad_clip_norm)
@@ -291,6 +294,7 @@ def measure_training(
         optimizer.zero_grad()
         end, cpu_end = time.perf_counter(), time.process_time()
         if step >= warmup:
+            page_faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults_start)
             for key, seconds in (("loader", loaded - start), ("preprocessor", computing - loaded),
                                  ("compute", end - computing), ("compute_cpu", cpu_end - cpu_start),
                                  ("track_model", track_watch.seconds)):
@@ -300,6 +304,7 @@ def measure_training(
         "batch_size": batch_size,
         **throughput(batch_size, median),
         **median,
+        "compute_page_faults": int(np.median(page_faults)),
         "steps": steps,
         "warmup": warmup,
         "num_workers": num_workers,

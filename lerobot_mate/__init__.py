@@ -4,7 +4,8 @@ Importing this package registers everything LeRobot's CLIs look up by name: the 
 ``mate`` policy configs and their processor steps, the project's env configs and gym ids, and the
 Z1 robot config. LeRobot imports it through the ``lerobot_policy_mate`` discovery shim, for every CLI
 call once the plugin is installed, so registration imports no simulator, MetaWorld, OpenCV or robot
-SDK: those load when an env or robot is made.
+SDK: those load when an env or robot is made. On glibc it also raises the allocator's mmap and trim thresholds
+(``host_memory``): CPU training then reuses its freed activations instead of faulting them in at every step.
 """
 
 from lerobot_mate import video_decoding  # noqa: F401, I001  (first: patches LeRobot's video decoding before any use)
@@ -15,3 +16,6 @@ from lerobot_mate.policies.mate.configuration_mate import MATEConfig  # noqa: F4
 from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors  # noqa: F401
 from lerobot_mate import envs  # noqa: F401  (mwsuite and pingpong EnvConfigs and their gym ids)
 from lerobot_mate import robots  # noqa: F401  (z1_gantry RobotConfig)
+from lerobot_mate.host_memory import keep_freed_blocks
+
+keep_freed_blocks()

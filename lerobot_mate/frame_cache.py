@@ -16,7 +16,6 @@ is decoded per sample by LeRobot, as without the cache. Entries are keyed by the
 path and the backend, and dropped when the file's size or modification time changes.
 """
 
-import functools
 import logging
 import os
 import threading
@@ -26,6 +25,8 @@ from pathlib import Path
 import av
 import torch
 from lerobot.datasets.video_utils import FrameTimestampError
+
+from lerobot_mate.env_sizes import megabytes_from_env
 
 FRAME_CACHE_ENV = "LEROBOT_MATE_FRAME_CACHE_MB"
 # MetaWorld's 10-demo suite (5 tasks x 10 demos x <= 150 steps x 2 cameras) decodes to 0.18 GB at 64 px and
@@ -37,23 +38,10 @@ CACHED_BACKENDS = ("torchcodec", "pyav")
 BLOCK_FRAMES = 256
 
 
-@functools.cache
-def _parse_limit_mb(value: str) -> float:
-    try:
-        limit_mb = float(value)
-    except ValueError:
-        limit_mb = -1.0
-    if not limit_mb >= 0:  # also rejects nan
-        raise ValueError(
-            f"{FRAME_CACHE_ENV}={value!r}: expected the frame cache's size limit in MB per process, a number >= 0 "
-            "(0 turns the cache off)."
-        )
-    return limit_mb
-
-
 def frame_cache_limit_bytes() -> int:
     """The size limit of this process's frame cache, from ``LEROBOT_MATE_FRAME_CACHE_MB`` (read at each use)."""
-    return int(_parse_limit_mb(os.environ.get(FRAME_CACHE_ENV, str(DEFAULT_FRAME_CACHE_MB))) * 2**20)
+    expected = "the frame cache's size limit in MB per process, a number >= 0 (0 turns the cache off)"
+    return int(megabytes_from_env(FRAME_CACHE_ENV, DEFAULT_FRAME_CACHE_MB, expected) * 2**20)
 
 
 @dataclass(frozen=True)

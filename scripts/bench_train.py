@@ -10,12 +10,14 @@ LeRobot's own data loading (rows ``<variant>+lerobot_loading``: per-key window r
 decoding, the plugin's ``dataset_reads`` and frame cache undone), in the same rounds; ``arrow_rows`` with the
 plugin's loading minus its in-memory row store (``<variant>+arrow_rows_loading``). ``--arm NAME FIELD=VALUE ...``
 adds rows ``<variant>+NAME`` with those config fields changed, in the same rounds (e.g. a decoder against the
-default). Prints a table, writes the JSON.
+default); ``--malloc plugin glibc`` rows ``<variant>+glibc_malloc`` with glibc's allocator as glibc leaves it
+(the plugin's ``host_memory`` turned off). Prints a table, writes the JSON.
 
     .venv/bin/python scripts/bench_train.py --out benchmarks/bench_train.json
 """
 
 import argparse
+import itertools
 import json
 import os
 import subprocess
@@ -84,6 +86,9 @@ def main() -> None:
     parser.add_argument("--loading", nargs="+", default=["plugin"], choices=["plugin", "arrow_rows", "lerobot"],
                         help="data loading as the installed plugin does it, as it does without its in-memory row "
                              "store (rows read from Arrow once per sample), and/or as LeRobot 0.4.4 alone does it")
+    parser.add_argument("--malloc", nargs="+", default=["plugin"], choices=["plugin", "glibc"],
+                        help="glibc's allocator as the plugin sets it on import (freed blocks reused) and/or as glibc "
+                             "leaves it (LEROBOT_MATE_MALLOC_THRESHOLD_MB=0), as rows <variant>+glibc_malloc")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
     parser.add_argument("--arm", nargs="+", action="append", default=[], metavar="NAME FIELD=VALUE",
                         help="also time each variant with these config fields changed (values read as JSON where "
@@ -101,6 +106,7 @@ def main() -> None:
 
     import lerobot_mate  # noqa: F401
     from bench.latency import bench_dataset, save_track_checkpoint, throughput
+    from lerobot_mate.host_memory import MALLOC_THRESHOLD_ENV
 
     jobs = []
     for size in args.sizes:
@@ -109,21 +115,21 @@ def main() -> None:
             for preset in args.presets:
                 track = save_track_checkpoint(args.work_dir / f"track_{size}_{preset}", size, preset, dataset) \
                     if policy == "mate" else None  # fmt: skip
-                for loading in args.loading:
-                    for arm, changes in arms.items():
-                        name = (f"{policy}/{size}/{preset}" + ("" if loading == "plugin" else f"+{loading}_loading")
-                                + (f"+{arm}" if arm else ""))  # fmt: skip
-                        jobs.append((name, policy, size, preset, dataset, track, loading, changes))
+                for loading, malloc, (arm, changes) in itertools.product(args.loading, args.malloc, arms.items()):
+                    name = (f"{policy}/{size}/{preset}" + ("" if loading == "plugin" else f"+{loading}_loading")
+                            + ("" if malloc == "plugin" else "+glibc_malloc") + (f"+{arm}" if arm else ""))  # fmt: skip
+                    jobs.append((name, policy, size, preset, dataset, track, loading, malloc, changes))
     runs: dict[str, list[dict]] = {name: [] for name, *_ in jobs}
     for _ in range(args.rounds):
-        for name, policy, size, preset, dataset, track, loading, changes in jobs:
+        for name, policy, size, preset, dataset, track, loading, malloc, changes in jobs:
             cmd = [sys.executable, __file__, f"--policy={policy}", f"--size={size}", f"--preset={preset}",
                    f"--loading={loading}", f"--dataset={dataset}", f"--changes={json.dumps(changes)}",
                    f"--batch-size={args.batch_size or DEFAULT_BATCH[size]}", f"--steps={args.steps}",
                    f"--warmup={args.warmup}", f"--num-workers={args.num_workers}", f"--threads={args.threads}",
                    *([f"--track-model={track}"] if track else []),
                    *([f"--video-backend={args.video_backend}"] if args.video_backend else [])]  # fmt: skip
-            done = subprocess.run(cmd, capture_output=True, text=True)
+            env = {**os.environ, **({MALLOC_THRESHOLD_ENV: "0"} if malloc == "glibc" else {})}
+            done = subprocess.run(cmd, capture_output=True, text=True, env=env)
             if done.returncode != 0:
                 sys.exit(f"{name} failed:\n{done.stderr[-3000:]}")
             runs[name].append(json.loads(done.stdout.strip().splitlines()[-1]))
@@ -131,21 +137,23 @@ def main() -> None:
 
     results = {}
     for name, rounds in runs.items():
-        seconds = {k: round(float(np.median([r[k] for r in rounds])), 4) for k in rounds[0]
+        medians = {k: round(float(np.median([r[k] for r in rounds])), 4) for k in rounds[0]
                    if k.endswith("_s") and not k.endswith("per_s")}  # fmt: skip
+        medians["compute_page_faults"] = int(np.median([r["compute_page_faults"] for r in rounds]))
         peak = max(r["peak_rss_mb"] for r in rounds)
-        results[name] = {**rounds[0], **seconds, **throughput(rounds[0]["batch_size"], seconds), "peak_rss_mb": peak,
+        results[name] = {**rounds[0], **medians, **throughput(rounds[0]["batch_size"], medians), "peak_rss_mb": peak,
                          "per_round_samples_per_s": [r["samples_per_s"] for r in rounds]}  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"command": " ".join(sys.argv), "results": results}, indent=2) + "\n")
 
     print("| policy / size / trajectory model | batch | frames/s (whole step) | frames/s (compute only) "
-          "| loader s/step | compute s/step | compute CPU s/step | of which trajectory model | peak RSS (MB) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| loader s/step | compute s/step | compute CPU s/step | of which trajectory model | page faults/step "
+          "| peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, r in results.items():
         print(f"| {name} | {r['batch_size']} | {r['samples_per_s']} | {r['compute_samples_per_s']} "
               f"| {r['loader_s']:.3f} | {r['compute_s']:.3f} | {r['compute_cpu_s']:.3f} | {r['track_model_s']:.3f} s "
-              f"| {r['peak_rss_mb']} |")
+              f"| {r['compute_page_faults']} | {r['peak_rss_mb']} |")
     print(f"wrote {args.out}")
 
 

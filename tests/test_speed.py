@@ -125,7 +125,7 @@ def test_training_helper_separates_loader_and_compute(tmp_path):
     config = MATETrackConfig(device="cpu", track_transformer=TrackTransformerConfig(moe=preset_moe("mate"), **TRACK))
     result = measure_training(config, root, batch_size=2, steps=2, warmup=1)
     assert result["samples_per_s"] > 0 and result["peak_rss_mb"] >= result["rss_before_training_mb"]
-    assert {"loader_s", "preprocessor_s", "compute_s", "track_model_s"} <= set(result)
+    assert {"loader_s", "preprocessor_s", "compute_s", "track_model_s", "compute_page_faults"} <= set(result)
 
 
 def test_benchmark_sizes_are_the_grids_profiles():
