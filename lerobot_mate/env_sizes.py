@@ -1,5 +1,6 @@
 """Sizes in MB that users set through environment variables, read with an error that names the variable."""
 
+import math
 import os
 
 
@@ -13,6 +14,6 @@ def megabytes_from_env(variable: str, default_mb: float, expected: str) -> float
         megabytes = float(value)
     except ValueError:
         megabytes = -1.0
-    if not megabytes >= 0:  # also rejects nan
+    if not (megabytes >= 0 and math.isfinite(megabytes)):  # also rejects nan
         raise ValueError(f"{variable}={value!r}: expected {expected}.")
     return megabytes

@@ -3,8 +3,8 @@
 glibc serves an allocation above its mmap threshold (128 KiB, raised on the fly to at most 32 MiB) with a fresh
 mapping and returns it to the system on free. A stage-2 step at 128 px allocates 34 MB activations per camera
 (32 frames x 64 channels x 64 x 64 floats): each step maps them again and the kernel zeroes every page, about
-100 000 page faults per pass of the image encoder; the policy's compute then takes 1.6x as long on one thread as
-with the blocks reused (``scripts/bench_train.py --malloc plugin glibc``).
+200 000 page faults a step; the policy's compute then takes 1.5x as long on one thread as with the blocks reused
+(``scripts/bench_train.py --malloc plugin glibc``).
 Raising the mmap and trim thresholds (``mallopt(3)``) keeps such blocks in the heap; values are unchanged.
 
 The plugin does it on import, so for every LeRobot CLI call and every policy, unless the user has set glibc's own
@@ -25,6 +25,7 @@ MALLOC_THRESHOLD_ENV = "LEROBOT_MATE_MALLOC_THRESHOLD_MB"
 # top outgrows the trim threshold and is returned), 18 at 1024 MiB.
 DEFAULT_MALLOC_THRESHOLD_MB = 1024
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # mallopt's parameter numbers (glibc's malloc.h)
+MAX_MALLOC_THRESHOLD_MB = (2**31 - 1) // 2**20  # mallopt takes a C int
 
 
 def user_malloc_settings() -> list[str]:
@@ -35,8 +36,12 @@ def user_malloc_settings() -> list[str]:
 
 def malloc_threshold_bytes() -> int:
     """The threshold from ``LEROBOT_MATE_MALLOC_THRESHOLD_MB`` (default 1024; 0 leaves glibc's allocator as it is)."""
-    expected = "the size in MB up to which glibc keeps freed blocks for reuse, a number >= 0 (0 leaves it as it is)"
-    return int(megabytes_from_env(MALLOC_THRESHOLD_ENV, DEFAULT_MALLOC_THRESHOLD_MB, expected) * 2**20)
+    expected = (f"the size in MB up to which glibc keeps freed blocks for reuse, a number from 0 to "
+                f"{MAX_MALLOC_THRESHOLD_MB} (0 leaves it as it is)")  # fmt: skip
+    threshold_mb = megabytes_from_env(MALLOC_THRESHOLD_ENV, DEFAULT_MALLOC_THRESHOLD_MB, expected)
+    if threshold_mb > MAX_MALLOC_THRESHOLD_MB:
+        raise ValueError(f"{MALLOC_THRESHOLD_ENV}={os.environ[MALLOC_THRESHOLD_ENV]!r}: expected {expected}.")
+    return int(threshold_mb * 2**20)
 
 
 def keep_freed_blocks() -> int | None:

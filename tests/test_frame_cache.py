@@ -156,7 +156,8 @@ def test_dataloader_workers_fill_their_own_caches(roots, monkeypatch):
     assert FRAME_CACHE.nbytes == 0  # the workers decoded, into their own memory
 
 
-def test_bad_size_limit_names_the_variable(roots, monkeypatch):
-    monkeypatch.setenv(FRAME_CACHE_ENV, "1GB")
-    with pytest.raises(ValueError, match=f"{FRAME_CACHE_ENV}='1GB'"):
+@pytest.mark.parametrize("value", ["1GB", "inf"])
+def test_bad_size_limit_names_the_variable(roots, monkeypatch, value):
+    monkeypatch.setenv(FRAME_CACHE_ENV, value)
+    with pytest.raises(ValueError, match=f"{FRAME_CACHE_ENV}='{value}'"):
         open_dataset(roots[0], "pyav")[0]

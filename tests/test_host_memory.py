@@ -50,7 +50,7 @@ def test_users_own_glibc_settings_win(monkeypatch):
     assert all(n > PAGES // 2 for n in faults_per_cycle(MALLOC_MMAP_THRESHOLD_="131072"))
 
 
-@pytest.mark.parametrize("value", ["lots", "-1", "nan"])
+@pytest.mark.parametrize("value", ["lots", "-1", "nan", "4096"])
 def test_bad_threshold_names_the_variable(monkeypatch, value):
     monkeypatch.setenv(MALLOC_THRESHOLD_ENV, value)
     with pytest.raises(ValueError, match=MALLOC_THRESHOLD_ENV):
