@@ -246,6 +246,12 @@ QUERIES_CHUNKS_ATTN0_STEPS6400 = replace(QUERIES_CHUNKS_ATTN0, name="cpu_curves_
 QUERIES_CHUNKS_ATTN0_STEPS12800 = replace(QUERIES_CHUNKS_ATTN0_STEPS6400, policy_steps=12800, curve_steps=(12800,),
                                           name="cpu_curves_queries_chunks_attn_dropout0_steps12800")
 
+# ... with the ResNet-18 image encoder (the trunk LeRobot's ACT reads its cameras through, here untrained as the act
+# rows') instead of ATM's patch encoder, at the same 8-px token stride: its policy step costs 1.5x (bench_train)
+QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18 = replace(
+    QUERIES_CHUNKS_ATTN0_STEPS6400, name="cpu_curves_queries_chunks_attn_dropout0_steps6400_resnet18",
+    policy_flags=_set_flags(QUERIES_CHUNKS_ATTN0_STEPS6400.policy_flags, image_encoder="resnet18"))
+
 # 128-px frames (ATM's and DP3's size) with 16-px patches: the token count of 64 px with 8-px patches, four times the
 # pixels a placement changes in the corner camera (benchmarks/MEASUREMENTS.md); recorded and stage 1 trained anew
 FRAMES_128PX = {"image_size": 128, "patch_size": 16}
@@ -363,6 +369,10 @@ PROFILES = {
     "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix": replace(
         _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400),
         name="cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix"),
+    # ... with the ResNet-18 image encoder, on the final evaluation seeds
+    QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18.name: QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18,
+    "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_resnet18":
+        _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18),
     # ... on 128-px frames: its stage 1 (``--track_models_only``), stage 2, and the final evaluation seeds
     PX128.name: PX128,
     QUERIES_CHUNKS_ATTN0_STEPS6400_128PX.name: QUERIES_CHUNKS_ATTN0_STEPS6400_128PX,
