@@ -251,6 +251,12 @@ QUERIES_CHUNKS_ATTN0_STEPS12800 = replace(QUERIES_CHUNKS_ATTN0_STEPS6400, policy
 QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18 = replace(
     QUERIES_CHUNKS_ATTN0_STEPS6400, name="cpu_curves_queries_chunks_attn_dropout0_steps6400_resnet18",
     policy_flags=_set_flags(QUERIES_CHUNKS_ATTN0_STEPS6400.policy_flags, image_encoder="resnet18"))
+# ... without the random shift of the policy's frames: in the fixed corner camera at 64 px the button's whole
+# placement range spans 4 px, which a shift of up to 4 px swamps; every guided row presses it 34-48% of the time,
+# ACT (no augmentation) 98-100% at 6400 steps
+QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT = replace(
+    QUERIES_CHUNKS_ATTN0_STEPS6400, name="cpu_curves_queries_chunks_attn_dropout0_steps6400_noshift",
+    policy_flags=_set_flags(QUERIES_CHUNKS_ATTN0_STEPS6400.policy_flags, augment_shift=0))
 
 # 128-px frames (ATM's and DP3's size) with 16-px patches: the token count of 64 px with 8-px patches, four times the
 # pixels a placement changes in the corner camera (benchmarks/MEASUREMENTS.md); recorded and stage 1 trained anew
@@ -373,6 +379,10 @@ PROFILES = {
     QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18.name: QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18,
     "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_resnet18":
         _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18),
+    # ... without the random shift of its frames, on the final evaluation seeds
+    QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT.name: QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
+    "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_noshift":
+        _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT),
     # ... on 128-px frames: its stage 1 (``--track_models_only``), stage 2, and the final evaluation seeds
     PX128.name: PX128,
     QUERIES_CHUNKS_ATTN0_STEPS6400_128PX.name: QUERIES_CHUNKS_ATTN0_STEPS6400_128PX,
