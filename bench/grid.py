@@ -212,11 +212,11 @@ TRACKONLY_ATTN0 = _longer_lr1e3_arm("trackonly_attn_dropout0",
                                     (*TRACK_ONLY_FLAGS, *_flags("track_transformer.", attn_dropout=0.0)))
 
 
-def _stage2_arm(change: str, **policy_values) -> Profile:
-    """Profile ``cpu_curves_<change>``: cpu_curves with the stage-2 ``policy_values`` set, evaluated at its full
-    budget only."""
-    return replace(CURVES, name=f"cpu_curves_{change}", curve_steps=(CURVES.policy_steps,),
-                   policy_flags=_set_flags(CURVES.policy_flags, **policy_values))  # fmt: skip
+def _stage2_arm(change: str, base: Profile = CURVES, **policy_values) -> Profile:
+    """Profile ``<base>_<change>`` (default ``cpu_curves_<change>``): ``base`` with the stage-2 ``policy_values``
+    set, evaluated at its full budget only."""
+    return replace(base, name=f"{base.name}_{change}", curve_steps=(base.policy_steps,),
+                   policy_flags=_set_flags(base.policy_flags, **policy_values))  # fmt: skip
 
 
 def _on_final_seeds(curves: Profile) -> Profile:
@@ -248,15 +248,12 @@ QUERIES_CHUNKS_ATTN0_STEPS12800 = replace(QUERIES_CHUNKS_ATTN0_STEPS6400, policy
 
 # ... with the ResNet-18 image encoder (the trunk LeRobot's ACT reads its cameras through, here untrained as the act
 # rows') instead of ATM's patch encoder, at the same 8-px token stride: its policy step costs 1.5x (bench_train)
-QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18 = replace(
-    QUERIES_CHUNKS_ATTN0_STEPS6400, name="cpu_curves_queries_chunks_attn_dropout0_steps6400_resnet18",
-    policy_flags=_set_flags(QUERIES_CHUNKS_ATTN0_STEPS6400.policy_flags, image_encoder="resnet18"))
+QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18 = _stage2_arm("resnet18", QUERIES_CHUNKS_ATTN0_STEPS6400,
+                                                      image_encoder="resnet18")
 # ... without the random shift of the policy's frames: in the fixed corner camera at 64 px the button's whole
 # placement range spans 4 px, which a shift of up to 4 px swamps; every guided row presses it 34-48% of the time,
 # ACT (no augmentation) 98-100% at 6400 steps
-QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT = replace(
-    QUERIES_CHUNKS_ATTN0_STEPS6400, name="cpu_curves_queries_chunks_attn_dropout0_steps6400_noshift",
-    policy_flags=_set_flags(QUERIES_CHUNKS_ATTN0_STEPS6400.policy_flags, augment_shift=0))
+QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT = _stage2_arm("noshift", QUERIES_CHUNKS_ATTN0_STEPS6400, augment_shift=0)
 
 # 128-px frames (ATM's and DP3's size) with 16-px patches: the token count of 64 px with 8-px patches, four times the
 # pixels a placement changes in the corner camera (benchmarks/MEASUREMENTS.md); recorded and stage 1 trained anew
@@ -375,14 +372,10 @@ PROFILES = {
     "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix": replace(
         _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400),
         name="cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix"),
-    # ... with the ResNet-18 image encoder, on the final evaluation seeds
-    QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18.name: QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18,
-    "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_resnet18":
-        _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18),
-    # ... without the random shift of its frames, on the final evaluation seeds
-    QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT.name: QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
-    "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_noshift":
-        _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT),
+    # ... with the ResNet-18 image encoder, and without the random shift of its frames; each on the final
+    # evaluation seeds
+    **{profile.name: profile for arm in (QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT)
+       for profile in (arm, _on_final_seeds_track_every4(arm))},
     # ... on 128-px frames: its stage 1 (``--track_models_only``), stage 2, and the final evaluation seeds
     PX128.name: PX128,
     QUERIES_CHUNKS_ATTN0_STEPS6400_128PX.name: QUERIES_CHUNKS_ATTN0_STEPS6400_128PX,
