@@ -254,6 +254,11 @@ QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18 = _stage2_arm("resnet18", QUERIES_CHUNKS
 # placement range spans 4 px, which a shift of up to 4 px swamps; every guided row presses it 34-48% of the time,
 # ACT (no augmentation) 98-100% at 6400 steps
 QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT = _stage2_arm("noshift", QUERIES_CHUNKS_ATTN0_STEPS6400, augment_shift=0)
+# ... and without the robot's state: the ten demos start from one hand pose, so the state tells a demo's later steps
+# apart and only the first frame says where the button lies; with the state the policy's first action barely depends
+# on the frames (benchmarks/MEASUREMENTS.md), without it every step must be read from them
+QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOSTATE = _stage2_arm("nostate", QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
+                                                             use_robot_state="false")
 
 # 128-px frames (ATM's and DP3's size) with 16-px patches: the token count of 64 px with 8-px patches, four times the
 # pixels a placement changes in the corner camera (benchmarks/MEASUREMENTS.md); recorded and stage 1 trained anew
@@ -372,9 +377,11 @@ PROFILES = {
     "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix": replace(
         _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400),
         name="cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix"),
-    # ... with the ResNet-18 image encoder, and without the random shift of its frames; each on the final
-    # evaluation seeds
-    **{profile.name: profile for arm in (QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT)
+    # ... with the ResNet-18 image encoder, without the random shift of its frames, and without it and the robot's
+    # state; each on the final evaluation seeds
+    **{profile.name: profile
+       for arm in (QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
+                   QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOSTATE)
        for profile in (arm, _on_final_seeds_track_every4(arm))},
     # ... on 128-px frames: its stage 1 (``--track_models_only``), stage 2, and the final evaluation seeds
     PX128.name: PX128,

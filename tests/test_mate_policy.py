@@ -580,3 +580,40 @@ def test_track_reliance_probe_changes_only_the_tracks(tmp_path):
     assert distances["zero motion"][0] > 0 and distances["other sample"][0] > 0
     assert losses["zero motion"][0] != pytest.approx(own)  # the head reads the raw tracks (late fusion)
     assert policy.track_model.predict_windows == predict_windows
+
+
+def test_first_action_probe_acts_on_each_demos_first_frame_from_a_fresh_start(tmp_path):
+    """scripts/probe_first_action.py: per episode, the demo's first action and the one a saved policy takes on its
+    first observation as at the start of an evaluation episode (history cleared), with the per-task spreads."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = tmp_path / "demos"
+    make_synthetic_track_dataset(root, num_episodes=3, episode_length=4, image_size=32, pool_size=4, horizon=2)
+    policy = make_policy(None).eval()
+    processors = make_mate_pre_post_processors(policy.config)
+    for part in (policy, *processors):
+        part.save_pretrained(tmp_path / "ckpt")
+    out = tmp_path / "first_action.json"
+    probe = subprocess.run([sys.executable, "scripts/probe_first_action.py", f"--policy.path={tmp_path / 'ckpt'}",
+                            f"--dataset.root={root}", f"--output={out}"],
+                           capture_output=True, text=True, timeout=300, cwd=Path(__file__).parents[1])  # fmt: skip
+    assert probe.returncode == 0, probe.stderr[-3000:]
+    result = json.loads(out.read_text())
+
+    dataset = LeRobotDataset("local/demos", root=root)
+    preprocessor, postprocessor = processors
+    assert [row["episode"] for row in result["episodes"]] == [0, 1, 2]
+    for row, start in zip(result["episodes"], dataset.meta.episodes["dataset_from_index"], strict=True):
+        item = dataset[int(start)]
+        fresh = MATEPolicy.from_pretrained(tmp_path / "ckpt").eval()  # nothing seen before this episode
+        batch = {key: value.unsqueeze(0) if torch.is_tensor(value) else [value]
+                 for key, value in item.items() if key.startswith("observation.") or key == "task"}  # fmt: skip
+        with torch.no_grad():
+            expected = postprocessor(fresh.select_action(preprocessor(batch)))[0]
+        assert row["task"] == item["task"] and row["demo"] == pytest.approx(item["action"].tolist())
+        assert row["policy"] == pytest.approx(expected.tolist(), abs=1e-5)
+    for task, entry in result["summary"].items():
+        demos = torch.tensor([row["demo"] for row in result["episodes"] if row["task"] == task])
+        assert entry["demos"] == len(demos)
+        assert entry["demo_spread"] == pytest.approx(demos.std(dim=0, unbiased=False).tolist(), abs=1e-6)
+    assert "| task | demos |" in probe.stdout
