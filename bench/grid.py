@@ -259,6 +259,10 @@ QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT = _stage2_arm("noshift", QUERIES_CHUNKS_A
 # on the frames (benchmarks/MEASUREMENTS.md), without it every step must be read from them
 QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOSTATE = _stage2_arm("nostate", QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
                                                              use_robot_state="false")
+# ... and, with the state, through the ResNet-18 encoder: is a conv trunk what makes ACT's first button-press action
+# follow the button on every seed, where the patch encoder's does on some seeds only?
+QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_RESNET18 = _stage2_arm("resnet18", QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
+                                                              image_encoder="resnet18")
 
 # 128-px frames (ATM's and DP3's size) with 16-px patches: the token count of 64 px with 8-px patches, four times the
 # pixels a placement changes in the corner camera (benchmarks/MEASUREMENTS.md); recorded and stage 1 trained anew
@@ -377,11 +381,11 @@ PROFILES = {
     "cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix": replace(
         _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400),
         name="cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix"),
-    # ... with the ResNet-18 image encoder, without the random shift of its frames, and without it and the robot's
-    # state; each on the final evaluation seeds
+    # ... with the ResNet-18 image encoder, without the random shift of its frames, without it and the robot's
+    # state, and without it through the ResNet-18 encoder; each on the final evaluation seeds
     **{profile.name: profile
        for arm in (QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
-                   QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOSTATE)
+                   QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOSTATE, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_RESNET18)
        for profile in (arm, _on_final_seeds_track_every4(arm))},
     # ... on 128-px frames: its stage 1 (``--track_models_only``), stage 2, and the final evaluation seeds
     PX128.name: PX128,
