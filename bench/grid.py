@@ -9,7 +9,7 @@ Evaluation protocol (paired): every variant and training seed meets the same ini
 of a task's final evaluation uses the env seed ``EVAL_SEED_START + i`` (``lerobot-eval --seed`` seeds the
 episodes ``seed, seed + 1, ...``); budgets, checkpoints and settings are chosen on the separate
 validation seeds ``VALIDATION_SEED_START + i`` (:meth:`Grid.run_curve`), so the evaluation seeds are used
-once. A cell records every episode's success and steps to success (``per_episode``).
+once. A cell records every episode's success, steps to success and maximum reward (``per_episode``).
 """
 
 import fcntl
@@ -754,7 +754,7 @@ class Grid:
     def evaluate(self, policy_dir: Path, suite: Suite, task: str, profile: Profile, seed_start: int, episodes: int,
                  out: Path) -> dict[str, list]:  # fmt: skip
         """Per episode of ``task`` on env seeds ``seed_start, seed_start + 1, ...``: success (0/1), steps to
-        success (None if none) and the seed."""
+        success (None if none), the maximum reward (MetaWorld's marks how far an episode got) and the seed."""
         info, steps_file = out / "eval_info.json", out / STEPS_FILE
         if not info.is_file() or not steps_file.is_file():
             batch = min(profile.eval_batch_size, episodes)
@@ -773,6 +773,7 @@ class Grid:
             raise RuntimeError(f"{info}: {len(success)} episodes, expected {episodes}; remove {out} to re-evaluate")
         self.log(f"[grid] {task}: {100 * np.mean(success):.0f}% success over {episodes} episodes")
         return {"success": success, "steps_to_success": json.loads(steps_file.read_text()),
+                "max_reward": [float(r) for r in task_info["metrics"]["max_rewards"]],
                 "seeds": list(range(seed_start, seed_start + episodes))}
 
     def _env(self) -> dict[str, str]:

@@ -48,6 +48,9 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     assert 100 * episode["success"][0] == saved["per_task_success"]["reach-v3"]
     steps = episode["steps_to_success"][0]
     assert (steps is None) == (episode["success"][0] == 0) and (steps is None or 1 <= steps <= 10)
+    # ... and its maximum reward, as lerobot-eval reported it
+    (eval_info,) = (tmp_path / "work").glob("**/eval/reach-v3/eval_info.json")
+    assert episode["max_reward"] == json.loads(eval_info.read_text())["per_task"][0]["metrics"]["max_rewards"]
     assert saved["track_moe"]["router"] == "cosine" and saved["eval_seeds"] == {"start": EVAL_SEED_START, "count": 1}
     # stage 1's direct metric: the trajectory model's track error on held-out videos, with its picture
     track_error = saved["track_error"]
