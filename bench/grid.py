@@ -260,7 +260,7 @@ QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT = _stage2_arm("noshift", QUERIES_CHUNKS_A
 QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOSTATE = _stage2_arm("nostate", QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
                                                              use_robot_state="false")
 # ... and, with the state, through the ResNet-18 encoder: is a conv trunk what makes ACT's first button-press action
-# follow the button on every seed, where the patch encoder's does on some seeds only?
+# follow the button on both seeds probed, where the patch encoder's does on some seeds only?
 QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_RESNET18 = _stage2_arm("resnet18", QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
                                                               image_encoder="resnet18")
 
