@@ -17,39 +17,63 @@ def placement(metaworld_obs: np.ndarray) -> np.ndarray:
     return np.concatenate([metaworld_obs[4:6], metaworld_obs[36:39]])
 
 
-def demo_placements(task: str, n_demos: int, seed: int = 0, action_noise: float = 0.1) -> tuple[np.ndarray, list[int]]:
-    """The initial placement (n_demos, 5) and length of each demo ``record_expert_datasets`` keeps for ``task``
-    with this base ``seed`` and ``action_noise``."""
+def hand_to_object(metaworld_obs: np.ndarray) -> np.ndarray:
+    """Hand minus object position (m) from MetaWorld's 39-D observation (hand at 0:3, object at 4:7)."""
+    return metaworld_obs[0:3] - metaworld_obs[4:7]
+
+
+def replay_demos(task: str, n_demos: int, seed: int = 0, action_noise: float = 0.1) -> list[dict]:
+    """Each demo ``record_expert_datasets`` keeps for ``task`` with this base ``seed`` and ``action_noise``: its
+    initial ``placement`` (5,), ``length`` (steps) and ``hand_to_object`` after the reset and after every step
+    (length + 1, 3)."""
     import gymnasium as gym
 
     from lerobot_mate.envs.mw_suite import MWSuiteEnv, make_mw_expert
     from lerobot_mate.recording import MAX_ATTEMPTS_PER_EPISODE, episode_seed, rollout
 
-    class StartPlacement(gym.Wrapper):
-        """Keeps the placement of the latest reset: rollout resets the env itself."""
+    class Traced(gym.Wrapper):
+        """Keeps the latest episode's start placement and hand-to-object offsets: rollout resets the env itself."""
 
         def reset(self, **kwargs):
             result = self.env.reset(**kwargs)
             self.start = placement(self.env.unwrapped.metaworld_obs)
+            self.offsets = [hand_to_object(self.env.unwrapped.metaworld_obs)]
+            return result
+
+        def step(self, action):
+            result = self.env.step(action)
+            self.offsets.append(hand_to_object(self.env.unwrapped.metaworld_obs))
             return result
 
     env = MWSuiteEnv(task=task, image_size=REPLAY_IMAGE_SIZE, cameras=("corner",), n_ground_truth_points=0)
-    expert, recorded = make_mw_expert(env), StartPlacement(env)
-    placements, lengths = [], []
+    expert, recorded = make_mw_expert(env), Traced(env)
+    demos = []
     try:
         attempt = 0
-        while len(placements) < n_demos:
+        while len(demos) < n_demos:
             if attempt >= MAX_ATTEMPTS_PER_EPISODE * n_demos:
-                raise RuntimeError(f"the expert of {task!r} succeeded in only {len(placements)} of {attempt} rollouts")
+                raise RuntimeError(f"the expert of {task!r} succeeded in only {len(demos)} of {attempt} rollouts")
             episode = rollout(recorded, expert, episode_seed(seed, task, "demos", attempt), action_noise, task,
                               with_actions=True)  # fmt: skip
             if episode.success:
-                placements.append(recorded.start)
-                lengths.append(len(episode.frames))
+                demos.append({"placement": recorded.start, "length": len(episode.frames),
+                              "hand_to_object": np.stack(recorded.offsets)})  # fmt: skip
             attempt += 1
     finally:
         env.close()
-    return np.stack(placements), lengths
+    return demos
+
+
+def recorded_lengths(root) -> dict[str, list[int]]:
+    """Each task description's demo lengths in a recorded LeRobotDataset at ``root``, in recording order: what a
+    replay must reproduce."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
+    lengths: dict[str, list[int]] = {}
+    for episode in meta.episodes:
+        lengths.setdefault(episode["tasks"][0], []).append(int(episode["length"]))
+    return lengths
 
 
 def eval_placements(task: str, seeds: list[int]) -> np.ndarray:
@@ -114,3 +138,32 @@ def pixels_changed(task: str, seeds: list[int], image_size: int, threshold: int 
     return {camera: float(np.median([(np.abs(a[camera] - b[camera]).sum(axis=-1) > threshold).sum()
                                      for a, b in zip(frames[:-1], frames[1:], strict=True)]))
             for camera in frames[0]}  # fmt: skip
+
+
+def approach(offsets: list[np.ndarray], success: list[bool], reach_m: float = 0.02,
+             at_steps: tuple[int, ...] = (0, 10, 25, 50, 100, 200)) -> dict:  # fmt: skip
+    """How episodes came to the object, from each one's hand-to-object offsets (steps + 1, 3; after the reset and
+    after every step) and its success: success and the share that came within ``reach_m`` (each with a 95%
+    bootstrap interval over the episodes), the median step at which those first did, the median distance at
+    ``at_steps`` (an episode that ended sooner keeps its last distance), and for the episodes that never came within
+    ``reach_m``, the median closest distance and the median signed offset (x, y, z) at it."""
+    from bench.stats import estimate
+
+    distances = [np.linalg.norm(offset, axis=1) for offset in offsets]
+    reached = np.array([distance.min() <= reach_m for distance in distances])
+    first = [int(np.argmax(distance <= reach_m)) for distance, hit in zip(distances, reached, strict=True) if hit]
+    closest = [offset[int(np.argmin(distance))]
+               for offset, distance, hit in zip(offsets, distances, reached, strict=True) if not hit]  # fmt: skip
+    horizon = max(len(distance) for distance in distances)
+    held = np.stack([np.pad(distance, (0, horizon - len(distance)), mode="edge") for distance in distances])
+
+    def rate(values) -> dict:
+        _, overall = estimate(np.asarray(values, dtype=float)[None, None, :])
+        return {"percent": overall.mean, "low": overall.low, "high": overall.high}
+
+    return {"episodes": len(offsets), "reach_m": reach_m, "success": rate(success), "reached": rate(reached),
+            "median_first_step_within": float(np.median(first)) if first else None,
+            "median_distance_m_at_step": {step: float(np.median(held[:, min(step, horizon - 1)])) for step in at_steps},
+            "missed": len(closest),
+            "missed_median_closest_m": float(np.median(np.linalg.norm(closest, axis=1))) if closest else None,
+            "missed_median_offset_m": np.median(closest, axis=0).tolist() if closest else None}  # fmt: skip

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
-from bench.placements import demo_placements, eval_placements, near_far, nearest_distance, pixels_changed  # noqa: E402
+from bench.placements import (  # noqa: E402
+    eval_placements, near_far, nearest_distance, pixels_changed, recorded_lengths, replay_demos)
 
 
 def read_cells(paths: list[Path]) -> tuple[list[dict], list[str], list[int]]:
@@ -37,17 +38,6 @@ def read_cells(paths: list[Path]) -> tuple[list[dict], list[str], list[int]]:
                 raise SystemExit(f"{path}: {task} is not evaluated on the seeds of {paths[0]} "
                                  f"({seeds[0]}..{seeds[-1]}, {len(seeds)} episodes)")  # fmt: skip
     return cells, tasks, seeds
-
-
-def recorded_lengths(root: Path) -> dict[str, list[int]]:
-    """Each task description's demo lengths, in recording order."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
-
-    meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
-    lengths: dict[str, list[int]] = {}
-    for episode in meta.episodes:
-        lengths.setdefault(episode["tasks"][0], []).append(int(episode["length"]))
-    return lengths
 
 
 def main() -> None:
@@ -75,7 +65,8 @@ def main() -> None:
           "| near - far [95% interval] |")
     print("|---|---|---|---|---|")
     for task in tasks:
-        demos, lengths = demo_placements(task, args.n_demos, args.record_seed, args.action_noise)
+        replayed = replay_demos(task, args.n_demos, args.record_seed, args.action_noise)
+        demos, lengths = np.stack([demo["placement"] for demo in replayed]), [demo["length"] for demo in replayed]
         if recorded is not None and recorded.get(task_description(task)) != lengths:
             raise SystemExit(f"{args.demos_root}: the replay does not reproduce the demos of {task} (lengths "
                              f"{recorded.get(task_description(task))} recorded, {lengths} replayed): give the "

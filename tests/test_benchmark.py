@@ -131,6 +131,27 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
         frames = iio.imread(out / f"reach-v3_episode0_{camera}.mp4")
         assert frames.shape == (6, 64, 64, 3)
 
+    from bench.placements import hand_to_object
+    from lerobot_mate.envs.mw_suite import MWSuiteEnv
+
+    # the same policy's approach to the object, step by step, beside the demos replayed from the recording's seeds
+    # (checked against the recorded demos' lengths); three episodes in batches of two, on the grid's env seeds
+    approach_file = tmp_path / "approach.json"
+    subprocess.run([sys.executable, str(REPO / "scripts" / "probe_approach.py"),
+                    f"--policy.path={policy / 'pretrained_model'}", *flags, "--eval.n_episodes=3", "--eval.batch_size=2", f"--seed={EVAL_SEED_START}", "--n_demos=2",
+                    f"--demos_root={tmp_path / 'work' / 'metaworld_toy' / 'data' / 'metaworld_demos'}",
+                    f"--output={approach_file}"], check=True)  # fmt: skip
+    probed = json.loads(approach_file.read_text())
+    env = MWSuiteEnv(task="reach-v3", image_size=32, n_ground_truth_points=0)
+    for offset, episode in enumerate(probed["episodes"]):
+        env.reset(seed=EVAL_SEED_START + offset)
+        assert episode["seed"] == EVAL_SEED_START + offset
+        assert episode["hand_to_object_m"][0] == pytest.approx(hand_to_object(env.metaworld_obs).tolist(), abs=1e-5)
+        assert episode["success"] or len(episode["hand_to_object_m"]) == 6 + 1  # the reset, then every step
+    env.close()
+    assert probed["summary"]["policy"]["episodes"] == 3 and probed["summary"]["demos"]["episodes"] == 2
+    assert probed["summary"]["demos"]["success"]["percent"] == 100.0
+
 
 def fake_suite(recorded: list[str], seconds: float = 0.0) -> Suite:
     """A suite whose recording writes empty datasets in ``seconds`` and notes the recording profile's name."""

@@ -307,3 +307,20 @@ def test_the_coverage_split_sees_success_that_falls_with_distance_and_none_where
     assert flat_split["far_low"] < flat_split["far"] < flat_split["far_high"]
     with pytest.raises(ValueError, match="placements"):
         near_far(falling, distance[:10])
+
+
+def test_the_approach_summary_says_who_came_within_reach_when_and_where_the_rest_stopped_short():
+    from bench.placements import approach
+
+    toward = np.array([[0.10, 0.0, 0.0], [0.05, 0.0, 0.0], [0.01, 0.0, 0.0]])  # within 2 cm at step 2, then ends
+    short = np.array([[0.10, 0.0, 0.10], [0.03, 0.0, 0.04], [0.06, 0.0, 0.08], [0.09, 0.0, 0.12]])  # 5 cm, above
+    row = approach([toward, short], [True, False], reach_m=0.02, at_steps=(0, 1, 3, 9))
+    assert (row["episodes"], row["success"]["percent"], row["reached"]["percent"]) == (2, 50.0, 50.0)
+    assert row["reached"]["low"] == 0.0 and row["reached"]["high"] == 100.0  # two episodes: the interval says so
+    assert row["median_first_step_within"] == 2
+    # the ended episode keeps its last distance; a step past every episode's end reads the last row
+    assert row["median_distance_m_at_step"][3] == pytest.approx((0.01 + 0.15) / 2)
+    assert row["median_distance_m_at_step"][9] == row["median_distance_m_at_step"][3]
+    assert row["missed"] == 1 and row["missed_median_closest_m"] == pytest.approx(0.05)
+    assert row["missed_median_offset_m"] == pytest.approx([0.03, 0.0, 0.04])
+    assert approach([toward], [True])["missed_median_closest_m"] is None

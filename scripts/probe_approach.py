@@ -1,0 +1,137 @@
+"""How does a trained policy come to the object, step by step, against the demos? MetaWorld's hand-to-object distance
+over each evaluation episode, beside the same over the replayed demos.
+
+Takes ``lerobot-eval``'s flags and runs LeRobot's own rollout loop on the same env seeds (episode i: ``--seed + i``,
+as ``bench/eval_episodes.py`` and the grid evaluate), reading the simulator's hand and object positions after the
+reset and after every step. The demos are replayed from the recording's seeds (``--record_seed``,
+``--action_noise``; the grid records with 0 and 0.1); ``--demos_root`` checks the replay against the recorded
+dataset (each demo's length) and refuses a mismatch.
+
+    python scripts/probe_approach.py --policy.path=<run>/checkpoints/last/pretrained_model --env.type=mwsuite \
+        --env.task=push-v3 --env.image_size=64 --eval.n_episodes=50 --eval.batch_size=10 --seed=1000 \
+        --demos_root=<grid>/data/metaworld_demos --output=approach.json
+
+Prints, for the policy's episodes and the demos: success and the share that came within ``--reach_cm`` of the
+object (MetaWorld v2+ push and pick-place reward the grasp stage only within 2 cm), each with a 95% interval over
+the episodes, the median step they first did, the median distance at a few steps, and where the episodes that
+never came that close stopped short (median closest distance and signed hand - object offset, x / y / z). Writes
+it all as JSON with every episode's offsets.
+"""
+
+import json
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+from lerobot.configs import parser  # noqa: E402
+from lerobot.configs.eval import EvalPipelineConfig  # noqa: E402
+from lerobot.envs.factory import make_env, make_env_pre_post_processors  # noqa: E402
+from lerobot.envs.utils import close_envs  # noqa: E402
+from lerobot.policies.factory import make_policy, make_pre_post_processors  # noqa: E402
+from lerobot.scripts.lerobot_eval import rollout  # noqa: E402
+from lerobot.utils.random_utils import set_seed  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
+import lerobot_mate  # noqa: E402,F401  (registers the policies and envs)
+from bench.placements import approach, hand_to_object, recorded_lengths, replay_demos  # noqa: E402
+
+
+@dataclass
+class ProbeApproachConfig(EvalPipelineConfig):
+    output: Path | None = None  # the JSON to write (required)
+    reach_cm: float = 2.0  # "came to the object": the hand within this distance of it
+    n_demos: int = 10  # demos per task in the training dataset
+    record_seed: int = 0  # the recording's base seed
+    action_noise: float = 0.1  # the recording's action noise
+    demos_root: Path | None = None  # the recorded demos, to check the replay
+
+
+def policy_offsets(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[bool]]:
+    """Per evaluation episode: hand - object after the reset and after every step up to its end, and its success."""
+    policy = make_policy(cfg=cfg.policy, env_cfg=cfg.env, rename_map=cfg.rename_map).eval()
+    preprocessor, postprocessor = make_pre_post_processors(
+        policy_cfg=cfg.policy, pretrained_path=cfg.policy.pretrained_path,
+        preprocessor_overrides={"device_processor": {"device": str(policy.config.device)}})  # fmt: skip
+    env_preprocessor, env_postprocessor = make_env_pre_post_processors(env_cfg=cfg.env, policy_cfg=cfg.policy)
+    envs = make_env(cfg.env, n_envs=cfg.eval.batch_size)
+    (vec_env,) = [env for task_envs in envs.values() for env in task_envs.values()]
+    offsets, success = [], []
+    try:
+        for start in range(0, cfg.eval.n_episodes, cfg.eval.batch_size):
+            count = min(cfg.eval.batch_size, cfg.eval.n_episodes - start)
+            steps: list[np.ndarray] = []  # (batch, 3) after the reset and after every step
+
+            def note(env):
+                steps.append(np.stack([hand_to_object(e.unwrapped.metaworld_obs) for e in env.envs]))
+
+            data = rollout(vec_env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor,
+                           seeds=[cfg.seed + start + i for i in range(cfg.eval.batch_size)],
+                           render_callback=note)  # fmt: skip
+            trace = np.stack(steps, axis=1)  # (batch, steps + 1, 3)
+            for i in range(count):
+                done = data["done"][i]
+                end = int(done.float().argmax()) + 1 if done.any() else done.shape[0]
+                offsets.append(trace[i, : end + 1])
+                success.append(bool(data["success"][i, :end].any()))
+    finally:
+        close_envs(envs)
+    return offsets, success
+
+
+@parser.wrap()
+def main(cfg: ProbeApproachConfig) -> None:
+    if cfg.output is None:
+        raise SystemExit("--output is required: the JSON to write")
+    if cfg.env is None or cfg.env.type != "mwsuite":
+        raise SystemExit("--env.type=mwsuite is required: the probe reads MetaWorld's hand and object positions")
+    from lerobot_mate.envs.mw_suite import task_description
+
+    task = cfg.env.task
+    set_seed(cfg.seed)
+    demos = replay_demos(task, cfg.n_demos, cfg.record_seed, cfg.action_noise)
+    if cfg.demos_root is not None:
+        recorded = recorded_lengths(Path(cfg.demos_root)).get(task_description(task))
+        if recorded != [demo["length"] for demo in demos]:
+            raise SystemExit(f"{cfg.demos_root}: the replay does not reproduce the demos of {task} (lengths "
+                             f"{recorded} recorded, {[demo['length'] for demo in demos]} replayed): give the "
+                             "--record_seed, --action_noise and --n_demos it was recorded with")  # fmt: skip
+    offsets, success = policy_offsets(cfg)
+    reach_m = cfg.reach_cm / 100
+    rows = {"policy": approach(offsets, success, reach_m),
+            "demos": approach([demo["hand_to_object"] for demo in demos], [True] * len(demos), reach_m)}
+
+    steps = list(rows["policy"]["median_distance_m_at_step"])
+    print(f"{task}: hand-to-object distance, policy episodes (env seeds {cfg.seed}..{cfg.seed + len(offsets) - 1}) "
+          f"against the replayed demos; 'within': came within {cfg.reach_cm:g} cm")
+    print("| episodes | n | success % | within % | median first step within | "
+          + " | ".join(f"cm at step {step}" for step in steps)
+          + " | never within: n, median closest cm, median offset x / y / z cm |")
+    print("|---|---|---|---|---|" + "---|" * len(steps) + "---|")
+    for name, row in rows.items():
+        rate = {key: f"{row[key]['percent']:.1f} [{row[key]['low']:.1f}, {row[key]['high']:.1f}]"
+                for key in ("success", "reached")}  # fmt: skip
+        first = "-" if row["median_first_step_within"] is None else f"{row['median_first_step_within']:.0f}"
+        distances = " | ".join(f"{100 * row['median_distance_m_at_step'][step]:.1f}" for step in steps)
+        missed = (f"{row['missed']}" if not row["missed"] else
+                  f"{row['missed']}, {100 * row['missed_median_closest_m']:.1f}, "
+                  + " / ".join(f"{100 * v:+.1f}" for v in row["missed_median_offset_m"]))  # fmt: skip
+        print(f"| {name} | {row['episodes']} | {rate['success']} | {rate['reached']} | {first} | {distances} "
+              f"| {missed} |")
+    output = Path(cfg.output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    output.write_text(json.dumps({
+        "policy_path": str(cfg.policy.pretrained_path), "task": task, "seed_start": cfg.seed,
+        "record_seed": cfg.record_seed, "action_noise": cfg.action_noise, "summary": rows,
+        "episodes": [{"seed": cfg.seed + i, "success": hit, "hand_to_object_m": offset.round(5).tolist()}
+                     for i, (offset, hit) in enumerate(zip(offsets, success, strict=True))],
+        "demos": [{"placement": demo["placement"].tolist(),
+                   "hand_to_object_m": demo["hand_to_object"].round(5).tolist()} for demo in demos]}, indent=1) + "\n")  # fmt: skip
+    print(f"wrote {output}")
+
+
+if __name__ == "__main__":
+    main()
