@@ -17,14 +17,15 @@ def placement(metaworld_obs: np.ndarray) -> np.ndarray:
     return np.concatenate([metaworld_obs[4:6], metaworld_obs[36:39]])
 
 
-def hand_to_object(metaworld_obs: np.ndarray) -> np.ndarray:
-    """Hand minus object position (m) from MetaWorld's 39-D observation (hand at 0:3, object at 4:7)."""
-    return metaworld_obs[0:3] - metaworld_obs[4:7]
+def tool_to_object(env) -> np.ndarray:
+    """A ``MWSuiteEnv``'s gripper tool centre minus the object's position (m; MetaWorld's 39-D state holds the
+    object at 4:7): what MetaWorld's rewards measure."""
+    return env.tool_center - env.metaworld_obs[4:7]
 
 
 def replay_demos(task: str, n_demos: int, seed: int = 0, action_noise: float = 0.1) -> list[dict]:
     """Each demo ``record_expert_datasets`` keeps for ``task`` with this base ``seed`` and ``action_noise``: its
-    initial ``placement`` (5,), ``length`` (steps) and ``hand_to_object`` after the reset and after every step
+    initial ``placement`` (5,), ``length`` (steps) and ``tool_to_object`` after the reset and after every step
     (length + 1, 3)."""
     import gymnasium as gym
 
@@ -32,17 +33,17 @@ def replay_demos(task: str, n_demos: int, seed: int = 0, action_noise: float = 0
     from lerobot_mate.recording import MAX_ATTEMPTS_PER_EPISODE, episode_seed, rollout
 
     class Traced(gym.Wrapper):
-        """Keeps the latest episode's start placement and hand-to-object offsets: rollout resets the env itself."""
+        """Keeps the latest episode's start placement and tool-to-object offsets: rollout resets the env itself."""
 
         def reset(self, **kwargs):
             result = self.env.reset(**kwargs)
             self.start = placement(self.env.unwrapped.metaworld_obs)
-            self.offsets = [hand_to_object(self.env.unwrapped.metaworld_obs)]
+            self.offsets = [tool_to_object(self.env.unwrapped)]
             return result
 
         def step(self, action):
             result = self.env.step(action)
-            self.offsets.append(hand_to_object(self.env.unwrapped.metaworld_obs))
+            self.offsets.append(tool_to_object(self.env.unwrapped))
             return result
 
     env = MWSuiteEnv(task=task, image_size=REPLAY_IMAGE_SIZE, cameras=("corner",), n_ground_truth_points=0)
@@ -57,7 +58,7 @@ def replay_demos(task: str, n_demos: int, seed: int = 0, action_noise: float = 0
                               with_actions=True)  # fmt: skip
             if episode.success:
                 demos.append({"placement": recorded.start, "length": len(episode.frames),
-                              "hand_to_object": np.stack(recorded.offsets)})  # fmt: skip
+                              "tool_to_object": np.stack(recorded.offsets)})  # fmt: skip
             attempt += 1
     finally:
         env.close()
@@ -142,7 +143,7 @@ def pixels_changed(task: str, seeds: list[int], image_size: int, threshold: int 
 
 def approach(offsets: list[np.ndarray], success: list[bool], reach_m: float = 0.02,
              at_steps: tuple[int, ...] = (0, 10, 25, 50, 100, 200)) -> dict:  # fmt: skip
-    """How episodes came to the object, from each one's hand-to-object offsets (steps + 1, 3; after the reset and
+    """How episodes came to the object, from each one's tool-to-object offsets (steps + 1, 3; after the reset and
     after every step) and its success: success and the share that came within ``reach_m`` (each with a 95%
     bootstrap interval over the episodes), the median step at which those first did, the median distance at
     ``at_steps`` (an episode that ended sooner keeps its last distance), and for the episodes that never came within

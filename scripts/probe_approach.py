@@ -1,11 +1,12 @@
-"""How does a trained policy come to the object, step by step, against the demos? MetaWorld's hand-to-object distance
-over each evaluation episode, beside the same over the replayed demos.
+"""How does a trained policy come to the object, step by step, against the demos? The gripper-to-object distance over
+each MetaWorld evaluation episode, beside the same over the replayed demos.
 
 Takes ``lerobot-eval``'s flags and runs LeRobot's own rollout loop on the same env seeds (episode i: ``--seed + i``,
-as ``bench/eval_episodes.py`` and the grid evaluate), reading the simulator's hand and object positions after the
-reset and after every step. The demos are replayed from the recording's seeds (``--record_seed``,
-``--action_noise``; the grid records with 0 and 0.1); ``--demos_root`` checks the replay against the recorded
-dataset (each demo's length) and refuses a mismatch.
+as ``bench/eval_episodes.py`` and the grid evaluate), reading the simulator's gripper tool centre (between the
+finger pads, the point MetaWorld's rewards measure from) and object position after the reset and after every step.
+The demos are replayed from the recording's seeds (``--record_seed``, ``--action_noise``; the grid records with 0
+and 0.1); ``--demos_root`` checks the replay against the recorded dataset (each demo's length) and refuses a
+mismatch.
 
     python scripts/probe_approach.py --policy.path=<run>/checkpoints/last/pretrained_model --env.type=mwsuite \
         --env.task=push-v3 --env.image_size=64 --eval.n_episodes=50 --eval.batch_size=10 --seed=1000 \
@@ -14,7 +15,7 @@ dataset (each demo's length) and refuses a mismatch.
 Prints, for the policy's episodes and the demos: success and the share that came within ``--reach_cm`` of the
 object (MetaWorld v2+ push and pick-place reward the grasp stage only within 2 cm), each with a 95% interval over
 the episodes, the median step they first did, the median distance at a few steps, and where the episodes that
-never came that close stopped short (median closest distance and signed hand - object offset, x / y / z). Writes
+never came that close stopped short (median closest distance and signed gripper - object offset, x / y / z). Writes
 it all as JSON with every episode's offsets.
 """
 
@@ -37,13 +38,13 @@ from lerobot.utils.random_utils import set_seed  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 import lerobot_mate  # noqa: E402,F401  (registers the policies and envs)
-from bench.placements import approach, hand_to_object, recorded_lengths, replay_demos  # noqa: E402
+from bench.placements import approach, tool_to_object, recorded_lengths, replay_demos  # noqa: E402
 
 
 @dataclass
 class ProbeApproachConfig(EvalPipelineConfig):
     output: Path | None = None  # the JSON to write (required)
-    reach_cm: float = 2.0  # "came to the object": the hand within this distance of it
+    reach_cm: float = 2.0  # "came to the object": the gripper within this distance
     n_demos: int = 10  # demos per task in the training dataset
     record_seed: int = 0  # the recording's base seed
     action_noise: float = 0.1  # the recording's action noise
@@ -51,7 +52,7 @@ class ProbeApproachConfig(EvalPipelineConfig):
 
 
 def policy_offsets(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[bool]]:
-    """Per evaluation episode: hand - object after the reset and after every step up to its end, and its success."""
+    """Per evaluation episode: gripper - object after the reset and after every step up to its end, and its success."""
     policy = make_policy(cfg=cfg.policy, env_cfg=cfg.env, rename_map=cfg.rename_map).eval()
     preprocessor, postprocessor = make_pre_post_processors(
         policy_cfg=cfg.policy, pretrained_path=cfg.policy.pretrained_path,
@@ -66,7 +67,7 @@ def policy_offsets(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[boo
             steps: list[np.ndarray] = []  # (batch, 3) after the reset and after every step
 
             def note(env):
-                steps.append(np.stack([hand_to_object(e.unwrapped.metaworld_obs) for e in env.envs]))
+                steps.append(np.stack([tool_to_object(e.unwrapped) for e in env.envs]))
 
             data = rollout(vec_env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor,
                            seeds=[cfg.seed + start + i for i in range(cfg.eval.batch_size)],
@@ -87,7 +88,7 @@ def main(cfg: ProbeApproachConfig) -> None:
     if cfg.output is None:
         raise SystemExit("--output is required: the JSON to write")
     if cfg.env is None or cfg.env.type != "mwsuite":
-        raise SystemExit("--env.type=mwsuite is required: the probe reads MetaWorld's hand and object positions")
+        raise SystemExit("--env.type=mwsuite is required: the probe reads MetaWorld's gripper and object positions")
     from lerobot_mate.envs.mw_suite import task_description
 
     task = cfg.env.task
@@ -102,10 +103,10 @@ def main(cfg: ProbeApproachConfig) -> None:
     offsets, success = policy_offsets(cfg)
     reach_m = cfg.reach_cm / 100
     rows = {"policy": approach(offsets, success, reach_m),
-            "demos": approach([demo["hand_to_object"] for demo in demos], [True] * len(demos), reach_m)}
+            "demos": approach([demo["tool_to_object"] for demo in demos], [True] * len(demos), reach_m)}
 
     steps = list(rows["policy"]["median_distance_m_at_step"])
-    print(f"{task}: hand-to-object distance, policy episodes (env seeds {cfg.seed}..{cfg.seed + len(offsets) - 1}) "
+    print(f"{task}: gripper-to-object distance, policy episodes (env seeds {cfg.seed}..{cfg.seed + len(offsets) - 1}) "
           f"against the replayed demos; 'within': came within {cfg.reach_cm:g} cm")
     print("| episodes | n | success % | within % | median first step within | "
           + " | ".join(f"cm at step {step}" for step in steps)
@@ -123,13 +124,13 @@ def main(cfg: ProbeApproachConfig) -> None:
               f"| {missed} |")
     output = Path(cfg.output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    output.write_text(json.dumps({
-        "policy_path": str(cfg.policy.pretrained_path), "task": task, "seed_start": cfg.seed,
-        "record_seed": cfg.record_seed, "action_noise": cfg.action_noise, "summary": rows,
-        "episodes": [{"seed": cfg.seed + i, "success": hit, "hand_to_object_m": offset.round(5).tolist()}
-                     for i, (offset, hit) in enumerate(zip(offsets, success, strict=True))],
-        "demos": [{"placement": demo["placement"].tolist(),
-                   "hand_to_object_m": demo["hand_to_object"].round(5).tolist()} for demo in demos]}, indent=1) + "\n")  # fmt: skip
+    episodes = [{"seed": cfg.seed + i, "success": hit, "tool_to_object_m": offset.round(5).tolist()}
+                for i, (offset, hit) in enumerate(zip(offsets, success, strict=True))]  # fmt: skip
+    replayed = [{"placement": demo["placement"].tolist(), "tool_to_object_m": demo["tool_to_object"].round(5).tolist()}
+                for demo in demos]  # fmt: skip
+    output.write_text(json.dumps({"policy_path": str(cfg.policy.pretrained_path), "task": task, "seed_start": cfg.seed,
+                                  "record_seed": cfg.record_seed, "action_noise": cfg.action_noise, "summary": rows,
+                                  "episodes": episodes, "demos": replayed}, indent=1) + "\n")  # fmt: skip
     print(f"wrote {output}")
 
 

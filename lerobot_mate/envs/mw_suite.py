@@ -223,6 +223,12 @@ class MWSuiteEnv(gym.Env):
         truncated = self._steps >= self._max_episode_steps
         return self._observation(), float(reward), is_success, truncated, {"is_success": is_success}
 
+    @property
+    def tool_center(self) -> np.ndarray:
+        """The gripper's tool centre (m), between its finger pads: the point MetaWorld's rewards measure the object
+        from (the state's hand position is the hand body's, 4.5 cm above it)."""
+        return np.asarray(self._mw.unwrapped.tcp_center, dtype=np.float64)
+
     def render(self) -> np.ndarray:
         if not self._pixels:
             raise RuntimeError("Call reset() before render().")
