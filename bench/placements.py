@@ -17,33 +17,33 @@ def placement(metaworld_obs: np.ndarray) -> np.ndarray:
     return np.concatenate([metaworld_obs[4:6], metaworld_obs[36:39]])
 
 
-def tool_to_object(env) -> np.ndarray:
-    """A ``MWSuiteEnv``'s gripper tool centre minus the object's position (m; MetaWorld's 39-D state holds the
-    object at 4:7): what MetaWorld's rewards measure."""
-    return env.tool_center - env.metaworld_obs[4:7]
+def tool_and_object(env) -> np.ndarray:
+    """A ``MWSuiteEnv``'s gripper tool centre and object position (6,; m; MetaWorld's 39-D state holds the object at
+    4:7): the two points MetaWorld's rewards measure between."""
+    return np.concatenate([env.tool_center, env.metaworld_obs[4:7]])
 
 
 def replay_demos(task: str, n_demos: int, seed: int = 0, action_noise: float = 0.1) -> list[dict]:
     """Each demo ``record_expert_datasets`` keeps for ``task`` with this base ``seed`` and ``action_noise``: its
-    initial ``placement`` (5,), ``length`` (steps) and ``tool_to_object`` after the reset and after every step
-    (length + 1, 3)."""
+    initial ``placement`` (5,), ``length`` (steps) and ``tool_and_object`` after the reset and after every step
+    (length + 1, 6)."""
     import gymnasium as gym
 
     from lerobot_mate.envs.mw_suite import MWSuiteEnv, make_mw_expert
     from lerobot_mate.recording import MAX_ATTEMPTS_PER_EPISODE, episode_seed, rollout
 
     class Traced(gym.Wrapper):
-        """Keeps the latest episode's start placement and tool-to-object offsets: rollout resets the env itself."""
+        """Keeps the latest episode's start placement and tool and object positions: rollout resets the env itself."""
 
         def reset(self, **kwargs):
             result = self.env.reset(**kwargs)
             self.start = placement(self.env.unwrapped.metaworld_obs)
-            self.offsets = [tool_to_object(self.env.unwrapped)]
+            self.trace = [tool_and_object(self.env.unwrapped)]
             return result
 
         def step(self, action):
             result = self.env.step(action)
-            self.offsets.append(tool_to_object(self.env.unwrapped))
+            self.trace.append(tool_and_object(self.env.unwrapped))
             return result
 
     env = MWSuiteEnv(task=task, image_size=REPLAY_IMAGE_SIZE, cameras=("corner",), n_ground_truth_points=0)
@@ -58,7 +58,7 @@ def replay_demos(task: str, n_demos: int, seed: int = 0, action_noise: float = 0
                               with_actions=True)  # fmt: skip
             if episode.success:
                 demos.append({"placement": recorded.start, "length": len(episode.frames),
-                              "tool_to_object": np.stack(recorded.offsets)})  # fmt: skip
+                              "tool_and_object": np.stack(recorded.trace)})  # fmt: skip
             attempt += 1
     finally:
         env.close()
@@ -141,15 +141,16 @@ def pixels_changed(task: str, seeds: list[int], image_size: int, threshold: int 
             for camera in frames[0]}  # fmt: skip
 
 
-def approach(offsets: list[np.ndarray], success: list[bool], reach_m: float = 0.02,
+def approach(traces: list[np.ndarray], success: list[bool], reach_m: float = 0.02,
              at_steps: tuple[int, ...] = (0, 10, 25, 50, 100, 200)) -> dict:  # fmt: skip
-    """How episodes came to the object, from each one's tool-to-object offsets (steps + 1, 3; after the reset and
-    after every step) and its success: success and the share that came within ``reach_m`` (each with a 95%
-    bootstrap interval over the episodes), the median step at which those first did, the median distance at
-    ``at_steps`` (an episode that ended sooner keeps its last distance), and for the episodes that never came within
-    ``reach_m``, the median closest distance and the median signed offset (x, y, z) at it."""
+    """How episodes came to the object, from each one's tool and object positions (steps + 1, 6; after the reset and
+    after every step, as ``tool_and_object``) and its success: success and the share that came within ``reach_m``
+    (each with a 95% bootstrap interval over the episodes), the median step at which those first did, the median
+    distance at ``at_steps`` (an episode that ended sooner keeps its last distance), and for the episodes that never
+    came within ``reach_m``, the median closest distance and the median signed offset (x, y, z) at it."""
     from bench.stats import estimate
 
+    offsets = [trace[:, :3] - trace[:, 3:] for trace in traces]
     distances = [np.linalg.norm(offset, axis=1) for offset in offsets]
     reached = np.array([distance.min() <= reach_m for distance in distances])
     first = [int(np.argmax(distance <= reach_m)) for distance, hit in zip(distances, reached, strict=True) if hit]
@@ -168,3 +169,25 @@ def approach(offsets: list[np.ndarray], success: list[bool], reach_m: float = 0.
             "missed": len(closest),
             "missed_median_closest_m": float(np.median(np.linalg.norm(closest, axis=1))) if closest else None,
             "missed_median_offset_m": np.median(closest, axis=0).tolist() if closest else None}  # fmt: skip
+
+
+def placement_gain(traces: list[np.ndarray], at_steps: tuple[int, ...] = (20, 30, 40), replicates: int = 2000,
+                   seed: int = 0) -> dict:  # fmt: skip
+    """Does the gripper go where the object lies? At each of ``at_steps``, per axis (x, y), the least-squares line
+    gripper = gain * object's start + c over the episodes (traces as in :func:`approach`; an episode that ended
+    sooner keeps its last position): gain 1 follows the object, 0 goes to one place whatever the placement. With a
+    95% bootstrap interval over the episodes and the standard deviation (m) of the gripper around the line."""
+    rng = np.random.default_rng(seed)
+    start = np.stack([trace[0, 3:5] for trace in traces])
+    draws = rng.integers(len(traces), size=(replicates, len(traces)))
+    gains = {}
+    for step in at_steps:
+        gripper = np.stack([trace[min(step, len(trace) - 1), 0:2] for trace in traces])
+        for axis, name in enumerate("xy"):
+            x, y = start[:, axis], gripper[:, axis]
+            gain, intercept = np.polyfit(x, y, 1)
+            resampled = [np.polyfit(x[draw], y[draw], 1)[0] for draw in draws]
+            low, high = np.percentile(resampled, [2.5, 97.5])
+            gains.setdefault(step, {})[name] = {"gain": float(gain), "low": float(low), "high": float(high),
+                                                "residual_sd_m": float((y - gain * x - intercept).std())}  # fmt: skip
+    return gains

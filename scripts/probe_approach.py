@@ -15,8 +15,10 @@ mismatch.
 Prints, for the policy's episodes and the demos: success and the share that came within ``--reach_cm`` of the
 object (MetaWorld v2+ push and pick-place reward the grasp stage only within 2 cm), each with a 95% interval over
 the episodes, the median step they first did, the median distance at a few steps, and where the episodes that
-never came that close stopped short (median closest distance and signed gripper - object offset, x / y / z). Writes
-it all as JSON with every episode's offsets.
+never came that close stopped short (median closest distance and signed gripper - object offset, x / y / z); then
+whether the gripper goes where the object lies: at steps 20, 30 and 40, per axis, the gain of the line gripper = gain *
+object's start + c over the episodes (1 follows the object, 0 goes to one place for every placement) with a 95%
+interval, and the spread around it. Writes it all as JSON with every episode's gripper and object positions.
 """
 
 import json
@@ -38,7 +40,7 @@ from lerobot.utils.random_utils import set_seed  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 import lerobot_mate  # noqa: E402,F401  (registers the policies and envs)
-from bench.placements import approach, tool_to_object, recorded_lengths, replay_demos  # noqa: E402
+from bench.placements import approach, placement_gain, recorded_lengths, replay_demos, tool_and_object  # noqa: E402
 
 
 @dataclass
@@ -51,8 +53,9 @@ class ProbeApproachConfig(EvalPipelineConfig):
     demos_root: Path | None = None  # the recorded demos, to check the replay
 
 
-def policy_offsets(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[bool]]:
-    """Per evaluation episode: gripper - object after the reset and after every step up to its end, and its success."""
+def policy_traces(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[bool]]:
+    """Per evaluation episode: gripper and object positions (steps + 1, 6) after the reset and after every step up
+    to its end, and its success."""
     policy = make_policy(cfg=cfg.policy, env_cfg=cfg.env, rename_map=cfg.rename_map).eval()
     preprocessor, postprocessor = make_pre_post_processors(
         policy_cfg=cfg.policy, pretrained_path=cfg.policy.pretrained_path,
@@ -60,27 +63,27 @@ def policy_offsets(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[boo
     env_preprocessor, env_postprocessor = make_env_pre_post_processors(env_cfg=cfg.env, policy_cfg=cfg.policy)
     envs = make_env(cfg.env, n_envs=cfg.eval.batch_size)
     (vec_env,) = [env for task_envs in envs.values() for env in task_envs.values()]
-    offsets, success = [], []
+    traces, success = [], []
     try:
         for start in range(0, cfg.eval.n_episodes, cfg.eval.batch_size):
             count = min(cfg.eval.batch_size, cfg.eval.n_episodes - start)
-            steps: list[np.ndarray] = []  # (batch, 3) after the reset and after every step
+            steps: list[np.ndarray] = []  # (batch, 6) after the reset and after every step
 
             def note(env):
-                steps.append(np.stack([tool_to_object(e.unwrapped) for e in env.envs]))
+                steps.append(np.stack([tool_and_object(e.unwrapped) for e in env.envs]))
 
             data = rollout(vec_env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor,
                            seeds=[cfg.seed + start + i for i in range(cfg.eval.batch_size)],
                            render_callback=note)  # fmt: skip
-            trace = np.stack(steps, axis=1)  # (batch, steps + 1, 3)
+            trace = np.stack(steps, axis=1)  # (batch, steps + 1, 6)
             for i in range(count):
                 done = data["done"][i]
                 end = int(done.float().argmax()) + 1 if done.any() else done.shape[0]
-                offsets.append(trace[i, : end + 1])
+                traces.append(trace[i, : end + 1])
                 success.append(bool(data["success"][i, :end].any()))
     finally:
         close_envs(envs)
-    return offsets, success
+    return traces, success
 
 
 @parser.wrap()
@@ -100,13 +103,14 @@ def main(cfg: ProbeApproachConfig) -> None:
             raise SystemExit(f"{cfg.demos_root}: the replay does not reproduce the demos of {task} (lengths "
                              f"{recorded} recorded, {[demo['length'] for demo in demos]} replayed): give the "
                              "--record_seed, --action_noise and --n_demos it was recorded with")  # fmt: skip
-    offsets, success = policy_offsets(cfg)
+    traces, success = policy_traces(cfg)
     reach_m = cfg.reach_cm / 100
-    rows = {"policy": approach(offsets, success, reach_m),
-            "demos": approach([demo["tool_to_object"] for demo in demos], [True] * len(demos), reach_m)}
+    demo_traces = [demo["tool_and_object"] for demo in demos]
+    rows = {"policy": approach(traces, success, reach_m), "demos": approach(demo_traces, [True] * len(demos), reach_m)}
+    gains = {"policy": placement_gain(traces), "demos": placement_gain(demo_traces)}
 
     steps = list(rows["policy"]["median_distance_m_at_step"])
-    print(f"{task}: gripper-to-object distance, policy episodes (env seeds {cfg.seed}..{cfg.seed + len(offsets) - 1}) "
+    print(f"{task}: gripper-to-object distance, policy episodes (env seeds {cfg.seed}..{cfg.seed + len(traces) - 1}) "
           f"against the replayed demos; 'within': came within {cfg.reach_cm:g} cm")
     print("| episodes | n | success % | within % | median first step within | "
           + " | ".join(f"cm at step {step}" for step in steps)
@@ -122,15 +126,25 @@ def main(cfg: ProbeApproachConfig) -> None:
                   + " / ".join(f"{100 * v:+.1f}" for v in row["missed_median_offset_m"]))  # fmt: skip
         print(f"| {name} | {row['episodes']} | {rate['success']} | {rate['reached']} | {first} | {distances} "
               f"| {missed} |")
+    print("\nDoes the gripper go where the object lies? Per step and axis: gripper = gain * object's start + c over "
+          "the episodes, the gain [95% interval] (1: follows the object, 0: one place for all) and the spread around "
+          "the line")
+    print("| episodes | step | x gain | x spread cm | y gain | y spread cm |")
+    print("|---|---|---|---|---|---|")
+    for name, per_step in gains.items():
+        for step, axes in per_step.items():
+            cells = " | ".join(f"{axes[a]['gain']:.2f} [{axes[a]['low']:.2f}, {axes[a]['high']:.2f}] | "
+                               f"{100 * axes[a]['residual_sd_m']:.1f}" for a in "xy")  # fmt: skip
+            print(f"| {name} | {step} | {cells} |")
     output = Path(cfg.output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    episodes = [{"seed": cfg.seed + i, "success": hit, "tool_to_object_m": offset.round(5).tolist()}
-                for i, (offset, hit) in enumerate(zip(offsets, success, strict=True))]  # fmt: skip
-    replayed = [{"placement": demo["placement"].tolist(), "tool_to_object_m": demo["tool_to_object"].round(5).tolist()}
-                for demo in demos]  # fmt: skip
+    episodes = [{"seed": cfg.seed + i, "success": hit, "tool_and_object_m": trace.round(4).tolist()}
+                for i, (trace, hit) in enumerate(zip(traces, success, strict=True))]  # fmt: skip
+    replayed = [{"placement": demo["placement"].tolist(),
+                 "tool_and_object_m": demo["tool_and_object"].round(4).tolist()} for demo in demos]
     output.write_text(json.dumps({"policy_path": str(cfg.policy.pretrained_path), "task": task, "seed_start": cfg.seed,
                                   "record_seed": cfg.record_seed, "action_noise": cfg.action_noise, "summary": rows,
-                                  "episodes": episodes, "demos": replayed}, indent=1) + "\n")  # fmt: skip
+                                  "placement_gain": gains, "episodes": episodes, "demos": replayed}, indent=1) + "\n")
     print(f"wrote {output}")
 
 

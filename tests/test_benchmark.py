@@ -131,7 +131,7 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
         frames = iio.imread(out / f"reach-v3_episode0_{camera}.mp4")
         assert frames.shape == (6, 64, 64, 3)
 
-    from bench.placements import tool_to_object
+    from bench.placements import tool_and_object
     from lerobot_mate.envs.mw_suite import MWSuiteEnv
 
     # the same policy's approach to the object, step by step, beside the demos replayed from the recording's seeds
@@ -146,11 +146,12 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     for offset, episode in enumerate(probed["episodes"]):
         env.reset(seed=EVAL_SEED_START + offset)
         assert episode["seed"] == EVAL_SEED_START + offset
-        assert episode["tool_to_object_m"][0] == pytest.approx(tool_to_object(env).tolist(), abs=1e-5)
-        assert episode["success"] or len(episode["tool_to_object_m"]) == 6 + 1  # the reset, then every step
+        assert episode["tool_and_object_m"][0] == pytest.approx(tool_and_object(env).tolist(), abs=1e-4)
+        assert episode["success"] or len(episode["tool_and_object_m"]) == 6 + 1  # the reset, then every step
     env.close()
     assert probed["summary"]["policy"]["episodes"] == 3 and probed["summary"]["demos"]["episodes"] == 2
     assert probed["summary"]["demos"]["success"]["percent"] == 100.0
+    assert set(probed["placement_gain"]["policy"]["30"]) == {"x", "y"}
 
 
 def fake_suite(recorded: list[str], seconds: float = 0.0) -> Suite:

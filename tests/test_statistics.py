@@ -314,6 +314,10 @@ def test_the_approach_summary_says_who_came_within_reach_when_and_where_the_rest
 
     toward = np.array([[0.10, 0.0, 0.0], [0.05, 0.0, 0.0], [0.01, 0.0, 0.0]])  # within 2 cm at step 2, then ends
     short = np.array([[0.10, 0.0, 0.10], [0.03, 0.0, 0.04], [0.06, 0.0, 0.08], [0.09, 0.0, 0.12]])  # 5 cm, above
+    def trace(offsets, object_xyz=(0.1, 0.6, 0.02)):  # the tool at offset from a still object
+        return np.hstack([np.asarray(offsets) + object_xyz, np.tile(object_xyz, (len(offsets), 1))])
+
+    toward, short = trace(toward), trace(short)
     row = approach([toward, short], [True, False], reach_m=0.02, at_steps=(0, 1, 3, 9))
     assert (row["episodes"], row["success"]["percent"], row["reached"]["percent"]) == (2, 50.0, 50.0)
     assert row["reached"]["low"] == 0.0 and row["reached"]["high"] == 100.0  # two episodes: the interval says so
@@ -324,3 +328,24 @@ def test_the_approach_summary_says_who_came_within_reach_when_and_where_the_rest
     assert row["missed"] == 1 and row["missed_median_closest_m"] == pytest.approx(0.05)
     assert row["missed_median_offset_m"] == pytest.approx([0.03, 0.0, 0.04])
     assert approach([toward], [True])["missed_median_closest_m"] is None
+
+
+def test_the_placement_gain_is_one_for_a_gripper_that_follows_the_object_and_lower_for_one_that_averages():
+    from bench.placements import placement_gain
+
+    rng = np.random.default_rng(0)
+    objects = np.column_stack([rng.uniform(-0.1, 0.1, 40), rng.uniform(0.6, 0.7, 40), np.full(40, 0.02)])
+
+    def traces(gain, noise=0.0):  # the gripper starts at the origin and is, from step 1 on, at gain * object + c
+        out = []
+        for obj in objects:
+            tool = np.array([gain * obj[0] + rng.normal(0, noise), gain * obj[1] + 0.2 + rng.normal(0, noise), 0.05])
+            out.append(np.vstack([np.concatenate([[0.0, 0.6, 0.2], obj]), *[np.concatenate([tool, obj])] * 3]))
+        return out
+
+    follows = placement_gain(traces(1.0), at_steps=(2,))[2]
+    assert follows["x"]["gain"] == pytest.approx(1.0) and follows["y"]["gain"] == pytest.approx(1.0)
+    assert follows["x"]["residual_sd_m"] == pytest.approx(0.0, abs=1e-9)
+    averages = placement_gain(traces(0.5, noise=0.01), at_steps=(2, 9))  # step 9: past the end, the last position
+    assert averages[2]["x"]["low"] < 0.5 < averages[2]["x"]["high"] < 1.0 and averages[9] == averages[2]
+    assert averages[2]["x"]["residual_sd_m"] == pytest.approx(0.01, rel=0.3)
