@@ -138,13 +138,15 @@ def main(cfg: ProbeApproachConfig) -> None:
             print(f"| {name} | {step} | {cells} |")
     output = Path(cfg.output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    episodes = [{"seed": cfg.seed + i, "success": hit, "tool_and_object_m": trace.round(4).tolist()}
+    # millimetres, one line: a 50-episode file stays a few hundred kB
+    episodes = [{"seed": cfg.seed + i, "success": hit, "tool_and_object_m": trace.round(3).tolist()}
                 for i, (trace, hit) in enumerate(zip(traces, success, strict=True))]  # fmt: skip
     replayed = [{"placement": demo["placement"].tolist(),
-                 "tool_and_object_m": demo["tool_and_object"].round(4).tolist()} for demo in demos]
+                 "tool_and_object_m": demo["tool_and_object"].round(3).tolist()} for demo in demos]
     output.write_text(json.dumps({"policy_path": str(cfg.policy.pretrained_path), "task": task, "seed_start": cfg.seed,
                                   "record_seed": cfg.record_seed, "action_noise": cfg.action_noise, "summary": rows,
-                                  "placement_gain": gains, "episodes": episodes, "demos": replayed}, indent=1) + "\n")
+                                  "placement_gain": gains, "episodes": episodes, "demos": replayed},
+                                 separators=(",", ":")) + "\n")
     print(f"wrote {output}")
 
 
