@@ -19,6 +19,8 @@ never came that close stopped short (median closest distance and signed gripper 
 whether the gripper goes where the object lies: at steps 20, 30 and 40, per axis, the gain of the line gripper = gain *
 object's start + c over the episodes (1 follows the object, 0 goes to one place for every placement) with a 95%
 interval, and the spread around it. Writes it all as JSON with every episode's gripper and object positions.
+"Within" needs an object whose MetaWorld position is where the gripper touches it (push's and pick-place's puck);
+button-press's is 11 cm from where its demos stop, so there only the gain says something.
 """
 
 import json
