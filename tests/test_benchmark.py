@@ -138,14 +138,15 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
     # (checked against the recorded demos' lengths); three episodes in batches of two, on the grid's env seeds
     approach_file = tmp_path / "approach.json"
     subprocess.run([sys.executable, str(REPO / "scripts" / "probe_approach.py"),
-                    f"--policy.path={policy / 'pretrained_model'}", *flags, "--eval.n_episodes=3", "--eval.batch_size=2", f"--seed={EVAL_SEED_START}", "--n_demos=2",
+                    f"--policy.path={policy / 'pretrained_model'}", *flags, "--eval.n_episodes=3",
+                    "--eval.batch_size=2", f"--seed={EVAL_SEED_START}", "--n_demos=2",
                     f"--demos_root={tmp_path / 'work' / 'metaworld_toy' / 'data' / 'metaworld_demos'}",
                     f"--output={approach_file}"], check=True)  # fmt: skip
     probed = json.loads(approach_file.read_text())
     env = MWSuiteEnv(task="reach-v3", image_size=32, n_ground_truth_points=0)
-    for offset, episode in enumerate(probed["episodes"]):
+    for offset, episode in enumerate(probed["episodes"]):  # each starts where a reset with its seed does (in mm)
         env.reset(seed=EVAL_SEED_START + offset)
-        assert episode["seed"] == EVAL_SEED_START + offset  # positions written in mm
+        assert episode["seed"] == EVAL_SEED_START + offset
         assert episode["tool_and_object_m"][0] == pytest.approx(tool_and_object(env).tolist(), abs=5e-4)
         assert episode["success"] or len(episode["tool_and_object_m"]) == 6 + 1  # the reset, then every step
     env.close()
