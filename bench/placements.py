@@ -77,6 +77,19 @@ def recorded_lengths(root) -> dict[str, list[int]]:
     return lengths
 
 
+def check_replay(demos: list[dict], task: str, root, recorded: dict[str, list[int]] | None = None) -> None:
+    """Raise ValueError naming ``root`` unless ``replay_demos``' ``demos`` of ``task`` have the lengths of the demos
+    recorded there (``recorded``: its ``recorded_lengths``, for a caller that checks several tasks against one read)."""
+    from lerobot_mate.envs.mw_suite import task_description
+
+    expected = (recorded if recorded is not None else recorded_lengths(root)).get(task_description(task))
+    replayed = [demo["length"] for demo in demos]
+    if expected != replayed:
+        raise ValueError(f"{root}: the replay does not reproduce the demos of {task} (lengths {expected} recorded, "
+                         f"{replayed} replayed): give the --record_seed, --action_noise and --n_demos it was recorded "
+                         "with")  # fmt: skip
+
+
 def eval_placements(task: str, seeds: list[int]) -> np.ndarray:
     """The placement (len(seeds), 5) of each evaluation episode: the env reset with that seed."""
     from lerobot_mate.envs.mw_suite import MWSuiteEnv
@@ -177,6 +190,10 @@ def placement_gain(traces: list[np.ndarray], at_steps: tuple[int, ...] = (20, 30
     gripper = gain * object's start + c over the episodes (traces as in :func:`approach`; an episode that ended
     sooner keeps its last position): gain 1 follows the object, 0 goes to one place whatever the placement. With a
     95% bootstrap interval over the episodes and the standard deviation (m) of the gripper around the line."""
+    def slope(x: np.ndarray, y: np.ndarray) -> np.ndarray:  # least squares along the last axis
+        x, y = x - x.mean(axis=-1, keepdims=True), y - y.mean(axis=-1, keepdims=True)
+        return (x * y).sum(axis=-1) / (x * x).sum(axis=-1)
+
     rng = np.random.default_rng(seed)
     start = np.stack([trace[0, 3:5] for trace in traces])
     draws = rng.integers(len(traces), size=(replicates, len(traces)))
@@ -185,9 +202,9 @@ def placement_gain(traces: list[np.ndarray], at_steps: tuple[int, ...] = (20, 30
         gripper = np.stack([trace[min(step, len(trace) - 1), 0:2] for trace in traces])
         for axis, name in enumerate("xy"):
             x, y = start[:, axis], gripper[:, axis]
-            gain, intercept = np.polyfit(x, y, 1)
-            resampled = [np.polyfit(x[draw], y[draw], 1)[0] for draw in draws]
-            low, high = np.percentile(resampled, [2.5, 97.5])
+            gain = float(slope(x, y))
+            intercept = y.mean() - gain * x.mean()
+            low, high = np.percentile(slope(x[draws], y[draws]), [2.5, 97.5])
             gains.setdefault(step, {})[name] = {"gain": float(gain), "low": float(low), "high": float(high),
                                                 "residual_sd_m": float((y - gain * x - intercept).std())}  # fmt: skip
     return gains

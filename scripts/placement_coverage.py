@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 from bench.placements import (  # noqa: E402
-    eval_placements, near_far, nearest_distance, pixels_changed, recorded_lengths, replay_demos)
+    check_replay, eval_placements, near_far, nearest_distance, pixels_changed, recorded_lengths, replay_demos)
 
 
 def read_cells(paths: list[Path]) -> tuple[list[dict], list[str], list[int]]:
@@ -53,8 +53,6 @@ def main() -> None:
     parser.add_argument("--output", type=Path, required=True)
     args = parser.parse_args()
 
-    from lerobot_mate.envs.mw_suite import task_description
-
     cells, tasks, seeds = read_cells([path for paths in args.cells for path in paths])
     bounds = np.cumsum([0, *(len(paths) for paths in args.cells)])
     groups = [cells[start:end] for start, end in zip(bounds[:-1], bounds[1:], strict=True)]
@@ -67,10 +65,11 @@ def main() -> None:
     for task in tasks:
         replayed = replay_demos(task, args.n_demos, args.record_seed, args.action_noise)
         demos, lengths = np.stack([demo["placement"] for demo in replayed]), [demo["length"] for demo in replayed]
-        if recorded is not None and recorded.get(task_description(task)) != lengths:
-            raise SystemExit(f"{args.demos_root}: the replay does not reproduce the demos of {task} (lengths "
-                             f"{recorded.get(task_description(task))} recorded, {lengths} replayed): give the "
-                             "--record_seed, --action_noise and --n_demos it was recorded with")  # fmt: skip
+        if recorded is not None:
+            try:
+                check_replay(replayed, task, args.demos_root, recorded)
+            except ValueError as error:
+                raise SystemExit(str(error)) from None
         evals = eval_placements(task, seeds)
         distance = nearest_distance(evals, demos)
         splits = []

@@ -42,7 +42,7 @@ from lerobot.utils.random_utils import set_seed  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 import lerobot_mate  # noqa: E402,F401  (registers the policies and envs)
-from bench.placements import approach, placement_gain, recorded_lengths, replay_demos, tool_and_object  # noqa: E402
+from bench.placements import approach, check_replay, placement_gain, replay_demos, tool_and_object  # noqa: E402
 
 
 @dataclass
@@ -94,17 +94,14 @@ def main(cfg: ProbeApproachConfig) -> None:
         raise SystemExit("--output is required: the JSON to write")
     if cfg.env is None or cfg.env.type != "mwsuite":
         raise SystemExit("--env.type=mwsuite is required: the probe reads MetaWorld's gripper and object positions")
-    from lerobot_mate.envs.mw_suite import task_description
-
     task = cfg.env.task
     set_seed(cfg.seed)
     demos = replay_demos(task, cfg.n_demos, cfg.record_seed, cfg.action_noise)
     if cfg.demos_root is not None:
-        recorded = recorded_lengths(Path(cfg.demos_root)).get(task_description(task))
-        if recorded != [demo["length"] for demo in demos]:
-            raise SystemExit(f"{cfg.demos_root}: the replay does not reproduce the demos of {task} (lengths "
-                             f"{recorded} recorded, {[demo['length'] for demo in demos]} replayed): give the "
-                             "--record_seed, --action_noise and --n_demos it was recorded with")  # fmt: skip
+        try:
+            check_replay(demos, task, Path(cfg.demos_root))
+        except ValueError as error:
+            raise SystemExit(str(error)) from None
     traces, success = policy_traces(cfg)
     reach_m = cfg.reach_cm / 100
     demo_traces = [demo["tool_and_object"] for demo in demos]
