@@ -263,6 +263,13 @@ QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOSTATE = _stage2_arm("nostate", QUERIES_
 # follow the button on both seeds probed, where the patch encoder's does on some seeds only?
 QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_RESNET18 = _stage2_arm("resnet18", QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
                                                               image_encoder="resnet18")
+# ... and with frames a few grey levels off the demos': the policies act on their demos' decoded frames as the
+# demos did and otherwise on renders of the same states, 4 grey levels away on average (benchmarks/MEASUREMENTS.md).
+# Pixel noise (0.03: 8 grey levels), alone and with a brightness/contrast jitter; neither moves the object in the image
+QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOISE = _stage2_arm("noise", QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
+                                                           augment_noise=0.03)
+QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_COLOR_NOISE = _stage2_arm("color_noise", QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
+                                                                 augment_color=0.2, augment_noise=0.03)
 
 # 128-px frames (ATM's and DP3's size) with 16-px patches: the token count of 64 px with 8-px patches, four times the
 # pixels a placement changes in the corner camera (benchmarks/MEASUREMENTS.md); recorded and stage 1 trained anew
@@ -382,10 +389,12 @@ PROFILES = {
         _on_final_seeds_track_every4(QUERIES_CHUNKS_ATTN0_STEPS6400),
         name="cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix"),
     # ... with the ResNet-18 image encoder, without the random shift of its frames, without it and the robot's
-    # state, and without it through the ResNet-18 encoder; each on the final evaluation seeds
+    # state, without it through the ResNet-18 encoder, and without it with pixel noise (alone and with a colour
+    # jitter); each on the final evaluation seeds
     **{profile.name: profile
        for arm in (QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
-                   QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOSTATE, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_RESNET18)
+                   QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOSTATE, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_RESNET18,
+                   QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOISE, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_COLOR_NOISE)
        for profile in (arm, _on_final_seeds_track_every4(arm))},
     # ... on 128-px frames: its stage 1 (``--track_models_only``), stage 2, and the final evaluation seeds
     PX128.name: PX128,

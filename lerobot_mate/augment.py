@@ -29,3 +29,12 @@ def color_jitter(images: Tensor, strength: float, prob: float) -> Tensor:
     jitter = (torch.rand(n, 2, 1, 1, device=images.device, dtype=images.dtype) * 2 - 1) * strength * chosen
     mean = images.mean(dim=(1, 2, 3), keepdim=True)
     return ((images - mean) * (1 + jitter[:, 1:]) + mean * (1 + jitter[:, :1])).clamp(0, 1)
+
+
+def pixel_noise(images: Tensor, std: float, prob: float) -> Tensor:
+    """Independent Gaussian noise of standard deviation ``std`` on every pixel of an image in [0, 1], with
+    probability ``prob`` per (N, ...) sample: frames that differ from the demos' by a few grey levels, as renders
+    and decoded video do."""
+    chosen = (torch.rand(images.shape[0], device=images.device) < prob).to(images.dtype)
+    noise = torch.randn_like(images) * std * chosen.view(-1, *([1] * (images.dim() - 1)))
+    return (images + noise).clamp(0, 1)

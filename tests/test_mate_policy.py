@@ -306,6 +306,31 @@ def test_attn_dropout_is_the_only_randomness_of_a_training_step_it_is_set_for(tm
         MATEConfig(attn_dropout=1.0)
 
 
+def test_colour_and_noise_augmentation_perturb_training_frames_only_as_configured():
+    """Colour jitter is one brightness/contrast draw per sample and camera for its whole window (as the shift);
+    pixel noise is independent per pixel at the configured standard deviation; off by default."""
+    torch.manual_seed(0)
+    windows = torch.rand(64, 2, 2, 3, 16, 16) * 0.5 + 0.25  # (B, H, V, 3, S, S): away from the clamp at 0 and 1
+    assert torch.equal(make_policy(None, augment_shift=0)._augment(windows), windows)
+
+    jittered = make_policy(None, augment_shift=0, augment_color=0.3, augment_prob=1.0)._augment(windows)
+    assert not torch.allclose(jittered, windows)
+    # Each sample-camera window is an affine map of its frames: one slope over both steps and all channels.
+    for sample, camera in ((0, 0), (5, 1)):
+        before, after = windows[sample, :, camera].flatten(), jittered[sample, :, camera].flatten()
+        slope = torch.linalg.lstsq(torch.stack([before, torch.ones_like(before)], 1), after[:, None]).solution[0]
+        assert torch.allclose(after - after.mean(), slope * (before - before.mean()), atol=1e-5)
+        assert abs(slope.item() - 1) <= 0.3 + 1e-5
+
+    noisy = make_policy(None, augment_shift=0, augment_noise=0.02, augment_prob=1.0)._augment(windows)
+    assert (noisy - windows).std().item() == pytest.approx(0.02, rel=0.02)
+    assert (noisy - windows).mean().abs().item() < 1e-3
+    with pytest.raises(ValueError, match="augment_color"):
+        MATEConfig(augment_color=1.0)
+    with pytest.raises(ValueError, match="augment_noise"):
+        MATEConfig(augment_noise=-0.1)
+
+
 def test_image_encoder_and_its_patch_size_are_checked():
     with pytest.raises(ValueError, match="image_encoder"):
         MATEConfig(image_encoder="vit")

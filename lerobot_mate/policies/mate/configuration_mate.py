@@ -109,7 +109,11 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             regularisation.
         moe: FFN of the policy transformers (default dense; the trajectory model has its own).
         augment_shift, augment_prob: random-shift augmentation of the policy's frames (not of the
-            trajectory model's input).
+            trajectory model's input); ``augment_prob`` is each augmentation's chance per sample.
+        augment_color: strength of a brightness/contrast jitter of the policy's frames, one draw per window and
+            camera (0 = off, the trajectory model's default is 0.3).
+        augment_noise: standard deviation of independent Gaussian noise on every pixel of the policy's frames,
+            in [0, 1] units (0 = off; 0.02 is about 5 grey levels, what a render and its decoded video differ by).
         telemetry_every, telemetry_path: training log of loss terms and expert balance.
         optimizer_*, scheduler_*: AdamW + cosine preset (ATM: AdamW 5e-4, weight decay 1e-4).
     """
@@ -155,6 +159,8 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     moe: MoEConfig = field(default_factory=lambda: MoEConfig(router="none"))
 
     augment_shift: int = 4
+    augment_color: float = 0.0
+    augment_noise: float = 0.0
     augment_prob: float = 0.9
     telemetry_every: int = 10
     telemetry_path: str | None = None
@@ -195,6 +201,10 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
             raise ValueError(f"`action_decoder` must be 'mlp' or 'queries', got {self.action_decoder!r}.")
         if self.attn_dropout is not None and not 0.0 <= self.attn_dropout < 1.0:
             raise ValueError(f"`attn_dropout` must be in [0, 1) or None (as `dropout`), got {self.attn_dropout}.")
+        if not 0.0 <= self.augment_color < 1.0:
+            raise ValueError(f"`augment_color` must be in [0, 1) (0: off), got {self.augment_color}.")
+        if self.augment_noise < 0.0:
+            raise ValueError(f"`augment_noise` must be >= 0 (0: off), got {self.augment_noise}.")
         if self.action_decoder_depth < 1:
             raise ValueError(f"`action_decoder_depth` must be >= 1, got {self.action_decoder_depth}.")
         if self.image_encoder not in ("patch", "resnet18"):

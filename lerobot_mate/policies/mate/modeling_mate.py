@@ -17,7 +17,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
 
-from lerobot_mate.augment import random_shift
+from lerobot_mate.augment import color_jitter, pixel_noise, random_shift
 from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING
 from lerobot_mate.policies.mate.configuration_mate import RESNET_STRIDES, MATEConfig
 from lerobot_mate.policies.mate.track_guidance import build_track_guidance, window_frame_keys
@@ -143,6 +143,21 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
         check_policy_inputs(batch, list(self.config.image_features), tuple(state.shape) if state is not None else None)
         check_finite(batch)
 
+    def _augment(self, images: Tensor) -> Tensor:
+        """Training augmentation of the (B, H, V, 3, S, S) windows the policy sees; the trajectory model saw the
+        raw frames. Shift and colour are drawn once per sample and camera for the whole window, the noise per
+        pixel."""
+        cfg = self.config
+        b, h, v = images.shape[:3]
+        windows = images.transpose(1, 2).flatten(2, 3).flatten(0, 1)  # (B*V, H*3, S, S)
+        if cfg.augment_shift > 0:
+            windows, _ = random_shift(windows, cfg.augment_shift, cfg.augment_prob)
+        if cfg.augment_color > 0:
+            windows = color_jitter(windows, cfg.augment_color, cfg.augment_prob)
+        if cfg.augment_noise > 0:
+            windows = pixel_noise(windows, cfg.augment_noise, cfg.augment_prob)
+        return windows.view(b, v, h, 3, *images.shape[-2:]).transpose(1, 2)
+
     def _low_dim_state(self, batch: dict[str, Tensor]) -> Tensor | None:
         """``observation.state`` and, where the policy has it, ``observation.environment_state`` (e.g. the
         ping-pong ball tracker) side by side: (..., D_s + D_e), one state token per step; None without either."""
@@ -228,10 +243,8 @@ class MATEPolicy(WeightsFileErrors, PreTrainedPolicy):
             keys = window_frame_keys(batch, camera, h) if self.training else None
             tracks = self.track_model.predict_windows(images, text, keys)  # (B, H, V, T, N, 2)
 
-        if self.training and cfg.augment_shift > 0:
-            # One shift per sample and camera for the whole window; the trajectory model saw the raw frames.
-            shifted, _ = random_shift(images.transpose(1, 2).flatten(2, 3).flatten(0, 1), cfg.augment_shift, cfg.augment_prob)
-            images = shifted.view(b, v, h, 3, *images.shape[-2:]).transpose(1, 2)
+        if self.training:
+            images = self._augment(images)
 
         spatial, tokens = self.model.encode_steps(
             images.flatten(0, 1), text.repeat_interleave(h, dim=0) if text is not None else None,
