@@ -270,6 +270,10 @@ QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOISE = _stage2_arm("noise", QUERIES_CHUN
                                                            augment_noise=0.03)
 QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_COLOR_NOISE = _stage2_arm("color_noise", QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
                                                                  augment_color=0.2, augment_noise=0.03)
+# ... and with 32 spatial-softmax keypoints a camera (Diffusion Policy's count): the object's position as coordinates,
+# between which the policy can interpolate, where the patch tokens let it tell its ten demos' frames apart
+QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_KEYPOINTS = _stage2_arm("keypoints32", QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
+                                                               keypoints=32)
 
 # 128-px frames (ATM's and DP3's size) with 16-px patches: the token count of 64 px with 8-px patches, four times the
 # pixels a placement changes in the corner camera (benchmarks/MEASUREMENTS.md); recorded and stage 1 trained anew
@@ -390,11 +394,12 @@ PROFILES = {
         name="cpu_paired_track_every4_queries_chunks_attn_dropout0_steps6400_goal_fix"),
     # ... with the ResNet-18 image encoder, without the random shift of its frames, without it and the robot's
     # state, without it through the ResNet-18 encoder, and without it with pixel noise (alone and with a colour
-    # jitter); each on the final evaluation seeds
+    # jitter) or spatial-softmax keypoints; each on the final evaluation seeds
     **{profile.name: profile
        for arm in (QUERIES_CHUNKS_ATTN0_STEPS6400_RESNET18, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT,
                    QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOSTATE, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_RESNET18,
-                   QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOISE, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_COLOR_NOISE)
+                   QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_NOISE, QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_COLOR_NOISE,
+                   QUERIES_CHUNKS_ATTN0_STEPS6400_NOSHIFT_KEYPOINTS)
        for profile in (arm, _on_final_seeds_track_every4(arm))},
     # ... on 128-px frames: its stage 1 (``--track_models_only``), stage 2, and the final evaluation seeds
     PX128.name: PX128,

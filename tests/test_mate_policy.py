@@ -14,7 +14,7 @@ import lerobot_mate  # noqa: F401
 from bench.synthetic import make_synthetic_track_dataset
 from lerobot_mate.feature_keys import OBS_LANGUAGE_EMBEDDING, image_key
 from lerobot_mate.policies.mate.configuration_mate import MATEConfig
-from lerobot_mate.policies.mate.modeling_mate import MATEPolicy
+from lerobot_mate.policies.mate.modeling_mate import MATEPolicy, spatial_softmax
 from lerobot_mate.policies.mate.processor_mate import make_mate_pre_post_processors
 from lerobot_mate.policies.mate.track_guidance import history_frame_indices
 from lerobot_mate.policies.mate_track.configuration_mate_track import (
@@ -246,13 +246,35 @@ def test_n_image_steps_and_stem_channels_are_checked():
 def test_resnet18_image_encoder_trains_and_acts_with_one_token_per_patch(tmp_path):
     policy = make_policy(save_track_model(tmp_path / "track"), image_encoder="resnet18")
     encoder = policy.model.image_encoders[0]
-    assert encoder(torch.rand(1, 3, 32, 32)).shape == (1, POLICY["spatial_dim"], 4, 4)  # 32 px / 8 px patches
+    assert encoder(torch.rand(1, 3, 32, 32))[0].shape == (1, POLICY["spatial_dim"], 4, 4)  # 32 px / 8 px patches
     policy.train()
     loss, _ = policy(training_batch(policy))
     loss.backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in encoder.trunk.parameters())
     policy.eval()
     assert policy.select_action(observation(policy)).shape == (1, 2)
+
+
+def test_spatial_softmax_keypoints_are_where_the_maps_peak_and_train_as_one_token_per_camera(tmp_path):
+    maps = torch.full((1, 2, 8, 16), -30.0)
+    maps[0, 0, 1, 3] = maps[0, 1, 7, 15] = 30.0  # row 1, column 3; the bottom-right pixel
+    points = spatial_softmax(maps)
+    assert torch.allclose(points[0], torch.tensor([[-1 + 2 * 3 / 15, -1 + 2 * 1 / 7], [1.0, 1.0]]), atol=1e-4)
+    assert torch.allclose(spatial_softmax(torch.zeros(1, 1, 5, 5)), torch.zeros(1, 1, 2), atol=1e-6)  # flat: centre
+
+    policy = make_policy(save_track_model(tmp_path / "track", cameras=("front", "wrist")), cameras=("front", "wrist"),
+                         keypoints=4).train()  # fmt: skip
+    loss, _ = policy(training_batch(policy))
+    loss.backward()
+    for encoder in policy.model.image_encoders:
+        assert encoder(torch.rand(3, 3, 32, 32))[1].shape == (3, POLICY["spatial_dim"])
+        assert encoder.keypoint_maps.weight.grad.abs().sum() > 0
+    assert policy.model.keypoint_pos.grad.abs().sum() > 0
+    assert policy.eval().select_action(observation(policy)).shape == (1, 2)
+    with pytest.raises(ValueError, match="keypoints"):
+        MATEConfig(image_encoder="resnet18", image_size=64, patch_size=8, keypoints=4)
+    with pytest.raises(ValueError, match="keypoints"):
+        MATEConfig(keypoints=-1)
 
 
 @pytest.mark.parametrize("action_loss", ["mse", "l1"])

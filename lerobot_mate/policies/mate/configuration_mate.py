@@ -88,6 +88,11 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
         patch_size: image patch size of the per-camera image encoder.
         stem_channels: channels of the patch encoder's 7x7 convolution stem (ATM: 64; a multiple of 8). Its
             forward and backward pass are most of a training step on a CPU: 32 halves the step at 64 px.
+        keypoints: spatial-softmax keypoints per camera (Levine et al. 2016, "End-to-End Training of Deep
+            Visuomotor Policies"; Diffusion Policy's image encoder, 32): K maps of the patch encoder's stem, each
+            turned by a softmax over its pixels into the expected (x, y) of what it responds to, and the K points
+            one more token per camera for the spatial transformer. Coordinates, not patches, so a policy can
+            interpolate between the demos' object positions. 0 = off (ATM's).
         spatial_dim, spatial_depth, spatial_heads, spatial_dim_head, spatial_ffn_dim: spatial transformer.
         temporal_dim, temporal_depth, temporal_heads, temporal_dim_head, temporal_ffn_dim: temporal one.
         action_decoder: what turns a step's encoding into its ``chunk_size`` actions. ``"mlp"`` (ATM's): an MLP
@@ -139,6 +144,7 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
     image_encoder: str = "patch"
     patch_size: int = 16
     stem_channels: int = 64
+    keypoints: int = 0
     spatial_dim: int = 128
     spatial_depth: int = 7
     spatial_heads: int = 8
@@ -217,6 +223,11 @@ class MATEConfig(AdamWCosinePreset, PreTrainedConfig):
         if self.stem_channels < 8 or self.stem_channels % 8:
             raise ValueError(
                 f"`stem_channels` must be a positive multiple of 8 (GroupNorm's 8 groups), got {self.stem_channels}."
+            )
+        if self.keypoints < 0 or (self.keypoints and self.image_encoder != "patch"):
+            raise ValueError(
+                f"`keypoints` must be >= 0 (0: off) and reads the patch encoder's stem (`image_encoder`='patch'), "
+                f"got {self.keypoints} with `image_encoder`={self.image_encoder!r}."
             )
         if self.n_image_steps is not None and not 1 <= self.n_image_steps <= self.n_obs_steps:
             raise ValueError(

@@ -291,11 +291,13 @@ class MATEModel(nn.Module):
         grid = cfg.image_size // cfg.patch_size
         attn_dropout = cfg.dropout if cfg.attn_dropout is None else cfg.attn_dropout
         self.image_encoders = nn.ModuleList(
-            PatchEncoder(cfg.patch_size, ds, cfg.stem_channels) if cfg.image_encoder == "patch"
+            PatchEncoder(cfg.patch_size, ds, cfg.stem_channels, cfg.keypoints) if cfg.image_encoder == "patch"
             else ResNetEncoder(cfg.patch_size, ds)
             for _ in range(num_cameras)
         )
         self.image_pos = nn.Parameter(torch.randn(1, num_cameras * grid * grid, ds) * 0.02)
+        if cfg.keypoints:
+            self.keypoint_pos = nn.Parameter(torch.randn(1, num_cameras, ds) * 0.02)  # which camera's points
         self.spatial_cls = nn.Parameter(torch.zeros(1, 1, ds))
         if cfg.use_tracks:
             # One token per track per camera; the learned position says which camera and grid point it is.
@@ -332,8 +334,11 @@ class MATEModel(nn.Module):
         spatial transformer's output tokens (M, L, d_s)."""
         m = images.shape[0]
         tokens = [self.spatial_cls.expand(m, -1, -1)]
-        patches = [enc(images[:, i]).flatten(2).transpose(1, 2) for i, enc in enumerate(self.image_encoders)]
+        encoded = [enc(images[:, i]) for i, enc in enumerate(self.image_encoders)]
+        patches = [patch_map.flatten(2).transpose(1, 2) for patch_map, _ in encoded]
         tokens.append(torch.cat(patches, dim=1) + self.image_pos)  # (M, V*P, d_s)
+        if self.cfg.keypoints:
+            tokens.append(torch.stack([points for _, points in encoded], dim=1) + self.keypoint_pos)  # (M, V, d_s)
         if tracks is not None:
             flat = tracks.permute(0, 1, 3, 2, 4).flatten(3).flatten(1, 2)  # (M, V*N, T*2)
             tokens.append(self.track_embed(flat) + self.track_pos)
@@ -398,7 +403,7 @@ class PatchEncoder(nn.Module):
     GroupNorm replaces ATM's BatchNorm: with ~10 demos and small batches its statistics are unreliable.
     """
 
-    def __init__(self, patch_size: int, dim: int, stem_channels: int):
+    def __init__(self, patch_size: int, dim: int, stem_channels: int, keypoints: int = 0):
         super().__init__()
         self.stem = nn.Sequential(
             nn.Conv2d(3, stem_channels, 7, stride=2, padding=3, bias=False),
@@ -406,9 +411,18 @@ class PatchEncoder(nn.Module):
             nn.ReLU(),
         )
         self.proj = nn.Conv2d(stem_channels, dim, patch_size // 2, stride=patch_size // 2)
+        if keypoints:
+            self.keypoint_maps = nn.Conv2d(stem_channels, keypoints, 1)
+            self.keypoint_embed = nn.Linear(2 * keypoints, dim)
+        self.keypoints = keypoints
 
-    def forward(self, images: Tensor) -> Tensor:
-        return self.proj(self.stem(images))  # (M, d, S / p, S / p)
+    def forward(self, images: Tensor) -> tuple[Tensor, Tensor | None]:
+        """(M, 3, S, S) -> patch tokens (M, d, S / p, S / p) and, with keypoints, their token (M, d)."""
+        stem = self.stem(images)
+        if not self.keypoints:
+            return self.proj(stem), None
+        points = spatial_softmax(self.keypoint_maps(stem))  # (M, K, 2)
+        return self.proj(stem), self.keypoint_embed(points.flatten(1))
 
 
 class ResNetEncoder(nn.Module):
@@ -429,8 +443,18 @@ class ResNetEncoder(nn.Module):
         )  # fmt: skip
         self.proj = nn.Conv2d(64 * 2 ** (stages - 1), dim, 1)
 
-    def forward(self, images: Tensor) -> Tensor:
-        return self.proj(self.trunk(images))  # (M, d, S / p, S / p)
+    def forward(self, images: Tensor) -> tuple[Tensor, None]:
+        return self.proj(self.trunk(images)), None  # (M, d, S / p, S / p); no keypoints
+
+
+def spatial_softmax(maps: Tensor) -> Tensor:
+    """(M, K, h, w) feature maps -> (M, K, 2): each map's expected (x, y) pixel centre under a softmax over its
+    pixels, in [-1, 1] (-1 the left or top edge's pixel centre)."""
+    m, k, h, w = maps.shape
+    weights = maps.flatten(2).softmax(-1).view(m, k, h, w)
+    xs = torch.linspace(-1, 1, w, device=maps.device, dtype=maps.dtype)
+    ys = torch.linspace(-1, 1, h, device=maps.device, dtype=maps.dtype)
+    return torch.stack([(weights.sum(2) * xs).sum(-1), (weights.sum(3) * ys).sum(-1)], dim=-1)
 
 
 def mlp(in_dim: int, hidden: int, layers: int, out_dim: int) -> nn.Sequential:
