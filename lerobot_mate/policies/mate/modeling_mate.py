@@ -419,8 +419,8 @@ class PatchEncoder(nn.Module):
     def forward(self, images: Tensor) -> tuple[Tensor, Tensor | None]:
         """(M, 3, S, S) -> patch tokens (M, d, S / p, S / p) and, with keypoints, their token (M, d)."""
         stem = self.stem(images)
-        points = spatial_softmax(self.keypoint_maps(stem)).flatten(1) if self.keypoints else None  # (M, 2K)
-        return self.proj(stem), self.keypoint_embed(points) if self.keypoints else None
+        points = self.keypoint_embed(spatial_softmax(self.keypoint_maps(stem)).flatten(1)) if self.keypoints else None
+        return self.proj(stem), points
 
 
 class ResNetEncoder(nn.Module):
