@@ -184,27 +184,40 @@ def approach(traces: list[np.ndarray], success: list[bool], reach_m: float = 0.0
             "missed_median_offset_m": np.median(closest, axis=0).tolist() if closest else None}  # fmt: skip
 
 
-def placement_gain(traces: list[np.ndarray], at_steps: tuple[int, ...] = (20, 30, 40), replicates: int = 2000,
-                   seed: int = 0) -> dict:  # fmt: skip
-    """Does the gripper go where the object lies? At each of ``at_steps``, per axis (x, y), the least-squares line
-    gripper = gain * object's start + c over the episodes (traces as in :func:`approach`; an episode that ended
-    sooner keeps its last position): gain 1 follows the object, 0 goes to one place whatever the placement. With a
-    95% bootstrap interval over the episodes and the standard deviation (m) of the gripper around the line."""
+def line_gain(x: np.ndarray, y: np.ndarray, replicates: int = 2000, seed: int = 0) -> dict:
+    """The least-squares line y = gain * x + c over the episodes (x, y: (episodes,)): the gain with a 95% bootstrap
+    interval over the episodes and the standard deviation of y around the line."""
     def slope(x: np.ndarray, y: np.ndarray) -> np.ndarray:  # least squares along the last axis
         x, y = x - x.mean(axis=-1, keepdims=True), y - y.mean(axis=-1, keepdims=True)
         return (x * y).sum(axis=-1) / (x * x).sum(axis=-1)
 
-    rng = np.random.default_rng(seed)
+    draws = np.random.default_rng(seed).integers(len(x), size=(replicates, len(x)))
+    gain = float(slope(x, y))
+    low, high = np.percentile(slope(x[draws], y[draws]), [2.5, 97.5])
+    residual = y - gain * x - (y.mean() - gain * x.mean())
+    return {"gain": gain, "low": float(low), "high": float(high), "residual_sd_m": float(residual.std())}
+
+
+def placement_gain(traces: list[np.ndarray], at_steps: tuple[int, ...] = (20, 30, 40), replicates: int = 2000,
+                   seed: int = 0) -> dict:  # fmt: skip
+    """Does the gripper go where the object lies? At each of ``at_steps``, per axis (x, y), the :func:`line_gain` of
+    gripper = gain * object's start + c over the episodes (traces as in :func:`approach`; an episode that ended
+    sooner keeps its last position): gain 1 follows the object, 0 goes to one place whatever the placement."""
     start = np.stack([trace[0, 3:5] for trace in traces])
-    draws = rng.integers(len(traces), size=(replicates, len(traces)))
     gains = {}
     for step in at_steps:
         gripper = np.stack([trace[min(step, len(trace) - 1), 0:2] for trace in traces])
-        for axis, name in enumerate("xy"):
-            x, y = start[:, axis], gripper[:, axis]
-            gain = float(slope(x, y))
-            intercept = y.mean() - gain * x.mean()
-            low, high = np.percentile(slope(x[draws], y[draws]), [2.5, 97.5])
-            gains.setdefault(step, {})[name] = {"gain": float(gain), "low": float(low), "high": float(high),
-                                                "residual_sd_m": float((y - gain * x - intercept).std())}  # fmt: skip
+        gains[step] = {name: line_gain(start[:, axis], gripper[:, axis], replicates, seed)
+                       for axis, name in enumerate("xy")}  # fmt: skip
     return gains
+
+
+def goal_gain(traces: list[np.ndarray], goals: np.ndarray, replicates: int = 2000, seed: int = 0) -> dict:
+    """Does the object end where the goal is? Per axis (x, y), the :func:`line_gain` of the object's last position
+    = gain * goal + c over the episodes (traces as in :func:`approach`, goals (episodes, 2+) from their placements):
+    1 carries it to each episode's goal, 0 to one place whatever the goal; and the median distance (m, x-y plane)
+    from the object's end to the goal."""
+    end = np.stack([trace[-1, 3:5] for trace in traces])
+    goals = np.asarray(goals)[:, :2]
+    return {**{name: line_gain(goals[:, axis], end[:, axis], replicates, seed) for axis, name in enumerate("xy")},
+            "median_end_to_goal_m": float(np.median(np.linalg.norm(end - goals, axis=1)))}  # fmt: skip

@@ -18,7 +18,9 @@ the episodes, the median step they first did, the median distance at a few steps
 never came that close stopped short (median closest distance and signed gripper - object offset, x / y / z); then
 whether the gripper goes where the object lies: at steps 20, 30 and 40, per axis, the gain of the line gripper = gain *
 object's start + c over the episodes (1 follows the object, 0 goes to one place for every placement) with a 95%
-interval, and the spread around it. Writes it all as JSON with every episode's gripper and object positions.
+interval, and the spread around it; then whether the object ends where the goal is (the same line, object's last
+position against the episode's goal, and the median distance between them). Writes it all as JSON with every
+episode's gripper and object positions.
 "Within" needs an object whose MetaWorld position is where the gripper touches it (push's and pick-place's puck);
 button-press's is 11 cm from where its demos stop, so there only the gain says something.
 """
@@ -31,6 +33,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 from lerobot.configs import parser  # noqa: E402
 from lerobot.configs.eval import EvalPipelineConfig  # noqa: E402
@@ -42,7 +45,15 @@ from lerobot.utils.random_utils import set_seed  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the benchmark tooling (bench/) sits beside the package
 import lerobot_mate  # noqa: E402,F401  (registers the policies and envs)
-from bench.placements import approach, check_replay, placement_gain, replay_demos, tool_and_object  # noqa: E402
+from bench.placements import (  # noqa: E402
+    approach,
+    check_replay,
+    eval_placements,
+    goal_gain,
+    placement_gain,
+    replay_demos,
+    tool_and_object,
+)
 
 
 @dataclass
@@ -55,6 +66,16 @@ class ProbeApproachConfig(EvalPipelineConfig):
     demos_root: Path | None = None  # the recorded demos, to check the replay
 
 
+class KeepsStepState(gym.Wrapper):
+    """Keeps the tool and object positions after its latest step: LeRobot's vector env resets an env in the step
+    that ends its episode (same-step autoreset), so after that step the simulator already holds the next episode."""
+
+    def step(self, action):
+        result = self.env.step(action)
+        self.after_step = tool_and_object(self.env.unwrapped)
+        return result
+
+
 def policy_traces(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[bool]]:
     """Per evaluation episode: gripper and object positions (steps + 1, 6) after the reset and after every step up
     to its end, and its success."""
@@ -65,14 +86,15 @@ def policy_traces(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[bool
     env_preprocessor, env_postprocessor = make_env_pre_post_processors(env_cfg=cfg.env, policy_cfg=cfg.policy)
     envs = make_env(cfg.env, n_envs=cfg.eval.batch_size)
     (vec_env,) = [env for task_envs in envs.values() for env in task_envs.values()]
+    vec_env.envs = [KeepsStepState(env) for env in vec_env.envs]
     traces, success = [], []
     try:
         for start in range(0, cfg.eval.n_episodes, cfg.eval.batch_size):
             count = min(cfg.eval.batch_size, cfg.eval.n_episodes - start)
             steps: list[np.ndarray] = []  # (batch, 6) after the reset and after every step
 
-            def note(env):
-                steps.append(np.stack([tool_and_object(e.unwrapped) for e in env.envs]))
+            def note(env):  # called after the reset, then after every step
+                steps.append(np.stack([e.after_step if steps else tool_and_object(e.unwrapped) for e in env.envs]))
 
             data = rollout(vec_env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor,
                            seeds=[cfg.seed + start + i for i in range(cfg.eval.batch_size)],
@@ -107,6 +129,8 @@ def main(cfg: ProbeApproachConfig) -> None:
     demo_traces = [demo["tool_and_object"] for demo in demos]
     rows = {"policy": approach(traces, success, reach_m), "demos": approach(demo_traces, [True] * len(demos), reach_m)}
     gains = {"policy": placement_gain(traces), "demos": placement_gain(demo_traces)}
+    goals = {"policy": goal_gain(traces, eval_placements(task, [cfg.seed + i for i in range(len(traces))])[:, 2:]),
+             "demos": goal_gain(demo_traces, np.stack([demo["placement"][2:] for demo in demos]))}  # fmt: skip
 
     steps = list(rows["policy"]["median_distance_m_at_step"])
     print(f"{task}: gripper-to-object distance, policy episodes (env seeds {cfg.seed}..{cfg.seed + len(traces) - 1}) "
@@ -135,6 +159,15 @@ def main(cfg: ProbeApproachConfig) -> None:
             cells = " | ".join(f"{axes[a]['gain']:.2f} [{axes[a]['low']:.2f}, {axes[a]['high']:.2f}] | "
                                f"{100 * axes[a]['residual_sd_m']:.1f}" for a in "xy")  # fmt: skip
             print(f"| {name} | {step} | {cells} |")
+    print("\nDoes the object end where the goal is? Per axis: object's last position = gain * goal + c over the "
+          "episodes, the gain [95% interval] (1: to each episode's goal, 0: one place for all) and the spread; and "
+          "the median distance from the object's end to the goal in the x-y plane")
+    print("| episodes | x gain | x spread cm | y gain | y spread cm | median end to goal cm |")
+    print("|---|---|---|---|---|---|")
+    for name, axes in goals.items():
+        cells = " | ".join(f"{axes[a]['gain']:.2f} [{axes[a]['low']:.2f}, {axes[a]['high']:.2f}] | "
+                           f"{100 * axes[a]['residual_sd_m']:.1f}" for a in "xy")  # fmt: skip
+        print(f"| {name} | {cells} | {100 * axes['median_end_to_goal_m']:.1f} |")
     output = Path(cfg.output)
     output.parent.mkdir(parents=True, exist_ok=True)
     # millimetres, one line: a 50-episode file stays a few hundred kB
@@ -144,7 +177,7 @@ def main(cfg: ProbeApproachConfig) -> None:
                  "tool_and_object_m": demo["tool_and_object"].round(3).tolist()} for demo in demos]
     output.write_text(json.dumps({"policy_path": str(cfg.policy.pretrained_path), "task": task, "seed_start": cfg.seed,
                                   "record_seed": cfg.record_seed, "action_noise": cfg.action_noise, "summary": rows,
-                                  "placement_gain": gains, "episodes": episodes, "demos": replayed},
+                                  "placement_gain": gains, "goal_gain": goals, "episodes": episodes, "demos": replayed},
                                  separators=(",", ":")) + "\n")
     print(f"wrote {output}")
 

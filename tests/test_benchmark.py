@@ -149,10 +149,14 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
         assert episode["seed"] == EVAL_SEED_START + offset
         assert episode["tool_and_object_m"][0] == pytest.approx(tool_and_object(env).tolist(), abs=5e-4)
         assert episode["success"] or len(episode["tool_and_object_m"]) == 6 + 1  # the reset, then every step
+        # reach's object stays put: every step, the last included, is this episode's, not the next one's reset
+        start = episode["tool_and_object_m"][0][3:]
+        assert all(step[3:] == pytest.approx(start, abs=2e-3) for step in episode["tool_and_object_m"])
     env.close()
     assert probed["summary"]["policy"]["episodes"] == 3 and probed["summary"]["demos"]["episodes"] == 2
     assert probed["summary"]["demos"]["success"]["percent"] == 100.0
     assert set(probed["placement_gain"]["policy"]["30"]) == {"x", "y"}
+    assert probed["goal_gain"]["demos"]["median_end_to_goal_m"] >= 0.0 and "gain" in probed["goal_gain"]["policy"]["x"]
 
 
 def fake_suite(recorded: list[str], seconds: float = 0.0) -> Suite:

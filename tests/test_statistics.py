@@ -349,3 +349,21 @@ def test_the_placement_gain_is_one_for_a_gripper_that_follows_the_object_and_low
     averages = placement_gain(traces(0.5, noise=0.01), at_steps=(2, 9))  # step 9: past the end, the last position
     assert averages[2]["x"]["low"] < 0.5 < averages[2]["x"]["high"] < 1.0 and averages[9] == averages[2]
     assert averages[2]["x"]["residual_sd_m"] == pytest.approx(0.01, rel=0.3)
+
+
+def test_the_goal_gain_is_one_for_an_object_carried_to_each_goal_and_zero_for_one_left_in_one_place():
+    from bench.placements import goal_gain
+
+    rng = np.random.default_rng(0)
+    goals = np.column_stack([rng.uniform(-0.1, 0.1, 40), rng.uniform(0.8, 0.9, 40), rng.uniform(0.05, 0.3, 40)])
+
+    def traces(carried):  # the object starts at (0, 0.6) and ends at its goal or at (0, 0.85)
+        return [np.array([[0.0, 0.6, 0.2, 0.0, 0.6, 0.02],
+                          [0.0, 0.6, 0.2, *(goal[:2] if carried else (0.0, 0.85)), 0.02]]) for goal in goals]  # fmt: skip
+
+    carried, left = goal_gain(traces(True), goals), goal_gain(traces(False), goals)
+    assert carried["x"]["gain"] == pytest.approx(1.0) and carried["y"]["gain"] == pytest.approx(1.0)
+    assert carried["median_end_to_goal_m"] == pytest.approx(0.0, abs=1e-9)
+    assert left["x"]["gain"] == pytest.approx(0.0, abs=1e-9) and left["y"]["high"] < 0.5
+    expected = np.median(np.linalg.norm(goals[:, :2] - [0.0, 0.85], axis=1))
+    assert left["median_end_to_goal_m"] == pytest.approx(expected)
