@@ -13,13 +13,18 @@ import numpy as np
 EXPERT_IMAGE_SIZE = 16
 
 
-def evaluate_mw_expert(task: str, seeds: list[int], episode_length: int, action_noise: float = 0.0) -> dict:
-    """Per episode: success (0/1) and steps to success (None if it did not succeed), plus the wall time."""
+def evaluate_mw_expert(task: str, seeds: list[int], episode_length: int, action_noise: float = 0.0,
+                       goal_blind: bool = False) -> dict:  # fmt: skip
+    """Per episode: success (0/1) and steps to success (None if it did not succeed), plus the wall time.
+
+    ``goal_blind``: the expert aims for the middle of the task's goal range instead of each episode's goal: about the
+    best a policy that cannot see the goal can do, where MetaWorld draws the goal uniformly over that range."""
     from lerobot_mate.envs.mw_suite import MWSuiteEnv, make_mw_expert
 
     env = MWSuiteEnv(task=task, image_size=EXPERT_IMAGE_SIZE, cameras=("corner",), episode_length=episode_length,
                      n_ground_truth_points=0)  # fmt: skip
-    act = make_mw_expert(env)
+    goal_space = env.unwrapped._mw.goal_space
+    act = make_mw_expert(env, goal=(goal_space.low + goal_space.high) / 2 if goal_blind else None)
     success, steps = [], []
     started = time.perf_counter()
     try:
@@ -39,14 +44,15 @@ def evaluate_mw_expert(task: str, seeds: list[int], episode_length: int, action_
             "seconds": time.perf_counter() - started}  # fmt: skip
 
 
-def expert_row(tasks, seeds: list[int], episode_length: int, action_noise: float = 0.0) -> dict:
+def expert_row(tasks, seeds: list[int], episode_length: int, action_noise: float = 0.0,
+               goal_blind: bool = False) -> dict:  # fmt: skip
     """The expert row of a suite: per task the per-episode results, the success rate and the step quantiles."""
     per_task = {}
     for task in tasks:
-        result = evaluate_mw_expert(task, seeds, episode_length, action_noise)
+        result = evaluate_mw_expert(task, seeds, episode_length, action_noise, goal_blind)
         done = [s for s in result["steps_to_success"] if s is not None]
         per_task[task] = {**result, "success_rate": 100 * float(np.mean(result["success"])),
                           "steps_median": float(np.median(done)) if done else None,
                           "steps_max": max(done) if done else None}  # fmt: skip
-    return {"episode_length": episode_length, "action_noise": action_noise,
+    return {"episode_length": episode_length, "action_noise": action_noise, "goal_blind": goal_blind,
             "eval_seeds": {"start": seeds[0], "count": len(seeds)}, "per_task": per_task}  # fmt: skip

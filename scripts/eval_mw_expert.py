@@ -1,6 +1,9 @@
 """The expert row of RESULTS.md: MetaWorld's scripted experts on the grid's 50 evaluation seeds per task.
 
     python scripts/eval_mw_expert.py --profile cpu_paired --out benchmarks/expert_metaworld.json
+
+``--goal_blind``: the experts aim for the middle of each task's goal range instead of the episode's goal, the success
+a policy that cannot see the goal could reach at best.
 """
 
 import argparse
@@ -25,13 +28,14 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=None, help="default: the profile's eval_episodes")
     parser.add_argument("--episode_length", type=int, default=None, help="default: the profile's")
     parser.add_argument("--action_noise", type=float, default=0.0)
+    parser.add_argument("--goal_blind", action="store_true", help="aim for the middle of the goal range")
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "expert_metaworld.json")
     args = parser.parse_args()
     profile = PROFILES[args.profile]
     episodes = args.episodes or profile.eval_episodes
     length = args.episode_length or profile.episode_length
     seeds = list(range(EVAL_SEED_START, EVAL_SEED_START + episodes))
-    row = expert_row(profile.tasks_of(_suites()["metaworld"]), seeds, length, args.action_noise)
+    row = expert_row(profile.tasks_of(_suites()["metaworld"]), seeds, length, args.action_noise, args.goal_blind)
     for task, result in row["per_task"].items():
         print(f"{task}: {result['success_rate']:.0f}% in {length} steps (median {result['steps_median']}, "
               f"max {result['steps_max']} steps to success), {result['seconds']:.1f} s")

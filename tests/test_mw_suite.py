@@ -171,6 +171,25 @@ def test_expert_row_records_success_and_steps_per_seed():
     assert short["success"] == [0] and short["steps_to_success"] == [None]
 
 
+def test_a_goal_blind_expert_pushes_the_puck_to_the_middle_of_the_goal_range_whatever_the_goal():
+    from bench.expert import evaluate_mw_expert
+
+    env = MWSuiteEnv(task="push-v3", image_size=16, cameras=("corner",), n_ground_truth_points=0)
+    middle = (env.unwrapped._mw.goal_space.low + env.unwrapped._mw.goal_space.high) / 2
+    act = make_mw_expert(env, goal=middle)
+    try:
+        observation, _ = env.reset(seed=1000)
+        goal = env.metaworld_obs[36:39].copy()
+        assert np.linalg.norm(goal[:2] - middle[:2]) > 0.05  # this seed's goal lies outside push's 5 cm of the middle
+        for _ in range(150):
+            observation, _, _, _, info = env.step(act(observation))
+        assert np.linalg.norm(env.metaworld_obs[4:6] - middle[:2]) < 0.05 and not info["is_success"]
+    finally:
+        env.close()
+    blind = evaluate_mw_expert("push-v3", [1000], episode_length=150, goal_blind=True)
+    assert blind["success"] == [0] and evaluate_mw_expert("push-v3", [1000], episode_length=150)["success"] == [1]
+
+
 @pytest.mark.parametrize("task", ["push-v3", "pick-place-v3"])
 def test_the_reset_frame_draws_the_goal_where_the_episode_puts_it(task):
     """The goal marker is the only sign of push's and pick-place's goal in the images: the first frame of an

@@ -375,10 +375,11 @@ class MWSuiteEnv(gym.Env):
         self._gt_local = np.einsum("mji,mj->mi", geom_mat, world - data.geom_xpos[geoms])
 
 
-def make_mw_expert(env: gym.Env):
+def make_mw_expert(env: gym.Env, goal: np.ndarray | None = None):
     """The MetaWorld scripted expert for ``env``'s task, as a function of the observation.
 
-    The expert reads the simulator state (``env.unwrapped.metaworld_obs``), not the pixels.
+    The expert reads the simulator state (``env.unwrapped.metaworld_obs``), not the pixels. ``goal`` (x, y, z),
+    where given, replaces the episode's goal in what it reads: an expert that cannot see the goal.
     """
     from metaworld import policies
 
@@ -389,7 +390,10 @@ def make_mw_expert(env: gym.Env):
     expert = getattr(policies, _lerobot_metaworld_tables()["TASK_POLICY_MAPPING"][unwrapped.task])()
 
     def act(observation: dict[str, Any]) -> np.ndarray:
-        return expert.get_action(unwrapped.metaworld_obs).astype(np.float32)
+        state = unwrapped.metaworld_obs
+        if goal is not None:
+            state = np.concatenate([state[:36], goal])  # the 39-D state ends with the goal
+        return expert.get_action(state).astype(np.float32)
 
     return act
 
