@@ -23,8 +23,7 @@ def evaluate_mw_expert(task: str, seeds: list[int], episode_length: int, action_
 
     env = MWSuiteEnv(task=task, image_size=EXPERT_IMAGE_SIZE, cameras=("corner",), episode_length=episode_length,
                      n_ground_truth_points=0)  # fmt: skip
-    goal_space = env.unwrapped._mw.goal_space
-    act = make_mw_expert(env, goal=(goal_space.low + goal_space.high) / 2 if goal_blind else None)
+    act = make_mw_expert(env, goal=sum(env.goal_range) / 2 if goal_blind else None)
     success, steps = [], []
     started = time.perf_counter()
     try:

@@ -48,8 +48,8 @@ import lerobot_mate  # noqa: E402,F401  (registers the policies and envs)
 from bench.placements import (  # noqa: E402
     approach,
     check_replay,
-    eval_placements,
     goal_gain,
+    placement,
     placement_gain,
     replay_demos,
     tool_and_object,
@@ -76,9 +76,9 @@ class KeepsStepState(gym.Wrapper):
         return result
 
 
-def policy_traces(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[bool]]:
+def policy_traces(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[bool], np.ndarray]:
     """Per evaluation episode: gripper and object positions (steps + 1, 6) after the reset and after every step up
-    to its end, and its success."""
+    to its end, its success, and its goal (episodes, 3; m) as its reset placed it."""
     policy = make_policy(cfg=cfg.policy, env_cfg=cfg.env, rename_map=cfg.rename_map).eval()
     preprocessor, postprocessor = make_pre_post_processors(
         policy_cfg=cfg.policy, pretrained_path=cfg.policy.pretrained_path,
@@ -87,13 +87,15 @@ def policy_traces(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[bool
     envs = make_env(cfg.env, n_envs=cfg.eval.batch_size)
     (vec_env,) = [env for task_envs in envs.values() for env in task_envs.values()]
     vec_env.envs = [KeepsStepState(env) for env in vec_env.envs]
-    traces, success = [], []
+    traces, success, goals = [], [], []
     try:
         for start in range(0, cfg.eval.n_episodes, cfg.eval.batch_size):
             count = min(cfg.eval.batch_size, cfg.eval.n_episodes - start)
             steps: list[np.ndarray] = []  # (batch, 6) after the reset and after every step
 
             def note(env):  # called after the reset, then after every step
+                if not steps:
+                    goals.extend(placement(e.unwrapped.metaworld_obs)[2:] for e in env.envs[:count])
                 steps.append(np.stack([e.after_step if steps else tool_and_object(e.unwrapped) for e in env.envs]))
 
             data = rollout(vec_env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor,
@@ -107,7 +109,7 @@ def policy_traces(cfg: ProbeApproachConfig) -> tuple[list[np.ndarray], list[bool
                 success.append(bool(data["success"][i, :end].any()))
     finally:
         close_envs(envs)
-    return traces, success
+    return traces, success, np.stack(goals)
 
 
 @parser.wrap()
@@ -124,12 +126,12 @@ def main(cfg: ProbeApproachConfig) -> None:
             check_replay(demos, task, Path(cfg.demos_root))
         except ValueError as error:
             raise SystemExit(str(error)) from None
-    traces, success = policy_traces(cfg)
+    traces, success, policy_goals = policy_traces(cfg)
     reach_m = cfg.reach_cm / 100
     demo_traces = [demo["tool_and_object"] for demo in demos]
     rows = {"policy": approach(traces, success, reach_m), "demos": approach(demo_traces, [True] * len(demos), reach_m)}
     gains = {"policy": placement_gain(traces), "demos": placement_gain(demo_traces)}
-    goals = {"policy": goal_gain(traces, eval_placements(task, [cfg.seed + i for i in range(len(traces))])[:, 2:]),
+    goals = {"policy": goal_gain(traces, policy_goals),
              "demos": goal_gain(demo_traces, np.stack([demo["placement"][2:] for demo in demos]))}  # fmt: skip
 
     steps = list(rows["policy"]["median_distance_m_at_step"])
@@ -171,8 +173,9 @@ def main(cfg: ProbeApproachConfig) -> None:
     output = Path(cfg.output)
     output.parent.mkdir(parents=True, exist_ok=True)
     # millimetres, one line: a 50-episode file stays a few hundred kB
-    episodes = [{"seed": cfg.seed + i, "success": hit, "tool_and_object_m": trace.round(3).tolist()}
-                for i, (trace, hit) in enumerate(zip(traces, success, strict=True))]  # fmt: skip
+    episodes = [{"seed": cfg.seed + i, "success": hit, "goal_m": goal.round(3).tolist(),
+                 "tool_and_object_m": trace.round(3).tolist()}
+                for i, (trace, hit, goal) in enumerate(zip(traces, success, policy_goals, strict=True))]  # fmt: skip
     replayed = [{"placement": demo["placement"].tolist(),
                  "tool_and_object_m": demo["tool_and_object"].round(3).tolist()} for demo in demos]
     output.write_text(json.dumps({"policy_path": str(cfg.policy.pretrained_path), "task": task, "seed_start": cfg.seed,

@@ -131,7 +131,7 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
         frames = iio.imread(out / f"reach-v3_episode0_{camera}.mp4")
         assert frames.shape == (6, 64, 64, 3)
 
-    from bench.placements import tool_and_object
+    from bench.placements import placement, tool_and_object
     from lerobot_mate.envs.mw_suite import MWSuiteEnv
 
     # the same policy's approach to the object, step by step, beside the demos replayed from the recording's seeds
@@ -148,6 +148,7 @@ def test_toy_cell_writes_json_skips_on_rerun_and_renders(tmp_path):
         env.reset(seed=EVAL_SEED_START + offset)
         assert episode["seed"] == EVAL_SEED_START + offset
         assert episode["tool_and_object_m"][0] == pytest.approx(tool_and_object(env).tolist(), abs=5e-4)
+        assert episode["goal_m"] == pytest.approx(placement(env.metaworld_obs)[2:].tolist(), abs=5e-4)
         assert episode["success"] or len(episode["tool_and_object_m"]) == 6 + 1  # the reset, then every step
         # reach's object stays put: every step, the last included, is this episode's, not the next one's reset
         start = episode["tool_and_object_m"][0][3:]

@@ -175,11 +175,13 @@ def test_a_goal_blind_expert_pushes_the_puck_to_the_middle_of_the_goal_range_wha
     from bench.expert import evaluate_mw_expert
 
     env = MWSuiteEnv(task="push-v3", image_size=16, cameras=("corner",), n_ground_truth_points=0)
-    middle = (env.unwrapped._mw.goal_space.low + env.unwrapped._mw.goal_space.high) / 2
+    middle = sum(env.goal_range) / 2
     act = make_mw_expert(env, goal=middle)
     try:
         observation, _ = env.reset(seed=1000)
         goal = env.metaworld_obs[36:39].copy()
+        low, high = env.goal_range
+        assert np.all(low <= goal) and np.all(goal <= high)
         assert np.linalg.norm(goal[:2] - middle[:2]) > 0.05  # this seed's goal lies outside push's 5 cm of the middle
         for _ in range(150):
             observation, _, _, _, info = env.step(act(observation))

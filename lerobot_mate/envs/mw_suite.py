@@ -229,6 +229,12 @@ class MWSuiteEnv(gym.Env):
         from (the state's hand position is the hand body's, 4.5 cm above it)."""
         return np.asarray(self._mw.unwrapped.tcp_center, dtype=np.float64)
 
+    @property
+    def goal_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box (low, high; m) this task draws each episode's goal from, uniformly."""
+        space = self._mw.goal_space
+        return np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+
     def render(self) -> np.ndarray:
         if not self._pixels:
             raise RuntimeError("Call reset() before render().")
