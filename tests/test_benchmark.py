@@ -268,6 +268,56 @@ def test_study_arms_set_each_policy_field_once_and_train_on_their_stage1_arm(tmp
     assert Grid.training_profile(PROFILES["cpu_curves_track_lr1e3_steps1600_track_every150"]) is on_arm
 
 
+def readme_recipe_commands() -> tuple[str, list[str]]:
+    """The grid profile the README's 10-demo recipe names, and the recipe's shell commands (continuations joined)."""
+    text = (REPO / "README.md").read_text()
+    section = text[text.index("**Train the measured 10-demo recipe**"):text.index("## Table tennis")]
+    (profile,) = {word.removeprefix("--profile=") for line in section.splitlines() for word in line.split()
+                  if word.startswith("cpu_paired")}  # fmt: skip
+    commands = [line.strip() for block in section.split("```bash")[1:] for line in
+                block.split("```")[0].replace("\\\n", " ").splitlines() if line.strip()]  # fmt: skip
+    return profile, commands
+
+
+def flag_values(words) -> dict[str, float | str]:
+    """``--name=value`` words as name -> value (a number where the value reads as one: 0 and 0.0 are the same)."""
+    values = {}
+    for word in words:
+        if word.startswith("--") and "=" in word:
+            name, value = word[2:].split("=", 1)
+            try:
+                values[name] = float(value)
+            except ValueError:
+                values[name] = value
+    return values
+
+
+def test_the_readme_recipe_trains_and_evaluates_as_the_grid_cell_it_names():
+    """A user who copies the README's recipe gets the runs behind its quoted success figure."""
+    name, commands = readme_recipe_commands()
+    profile = PROFILES[name]
+    record, _, stage1, stage2, evaluate = commands[:5]
+    recorded = flag_values(record.split())
+    assert {"n_demos": profile.n_demos, "n_videos": profile.n_videos, "image_size": profile.image_size}.items() \
+        <= recorded.items()
+    assert "lerobot_mate.presets mate)" in stage1
+    expected_stage1 = flag_values([*profile.track_flags, f"--steps={profile.track_steps}",
+                                   f"--batch_size={profile.batch_size}"])  # fmt: skip
+    assert expected_stage1.items() <= flag_values(stage1.split()).items()
+    expected_stage2 = flag_values([*profile.policy_flags, f"--steps={profile.policy_steps}",
+                                   f"--batch_size={profile.batch_size}"])  # fmt: skip
+    trained = flag_values(stage2.split())
+    assert expected_stage2.items() <= trained.items() and trained["policy.type"] == "mate"
+    assert trained["policy.track_model_path"].startswith(flag_values(stage1.split())["output_dir"] + "/")
+    evaluated = flag_values(evaluate.split())
+    expected_eval = flag_values([*profile.eval_policy_flags, f"--env.image_size={profile.image_size}",
+                                 f"--env.episode_length={profile.episode_length}", f"--seed={EVAL_SEED_START}",
+                                 f"--eval.n_episodes={profile.eval_episodes}",
+                                 f"--eval.batch_size={profile.eval_batch_size}", "--env.type=mwsuite"])
+    assert evaluated["policy.path"].startswith(trained["output_dir"] + "/")
+    assert expected_eval.items() <= evaluated.items()
+
+
 def cell(variant: str, seed: int, success: float, profile: str = "cpu", policy_steps: int = 400) -> dict:
     """A finished MetaWorld cell with the fields the report reads."""
     return {
