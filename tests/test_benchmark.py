@@ -272,8 +272,7 @@ def readme_recipe_commands() -> tuple[str, list[str]]:
     """The grid profile the README's 10-demo recipe names, and the recipe's shell commands (continuations joined)."""
     text = (REPO / "README.md").read_text()
     section = text[text.index("**Train the measured 10-demo recipe**"):text.index("## Table tennis")]
-    (profile,) = {word.removeprefix("--profile=") for line in section.splitlines() for word in line.split()
-                  if word.startswith("cpu_paired")}  # fmt: skip
+    (profile,) = {word for word in section.split() if word.startswith("cpu_paired")}
     commands = [line.strip() for block in section.split("```bash")[1:] for line in
                 block.split("```")[0].replace("\\\n", " ").splitlines() if line.strip()]  # fmt: skip
     return profile, commands
@@ -303,12 +302,13 @@ def test_the_readme_recipe_trains_and_evaluates_as_the_grid_cell_it_names():
     assert "lerobot_mate.presets mate)" in stage1
     expected_stage1 = flag_values([*profile.track_flags, f"--steps={profile.track_steps}",
                                    f"--batch_size={profile.batch_size}"])  # fmt: skip
-    assert expected_stage1.items() <= flag_values(stage1.split()).items()
+    stage1_flags = flag_values(stage1.split())
+    assert expected_stage1.items() <= stage1_flags.items()
     expected_stage2 = flag_values([*profile.policy_flags, f"--steps={profile.policy_steps}",
                                    f"--batch_size={profile.batch_size}"])  # fmt: skip
     trained = flag_values(stage2.split())
     assert expected_stage2.items() <= trained.items() and trained["policy.type"] == "mate"
-    assert trained["policy.track_model_path"].startswith(flag_values(stage1.split())["output_dir"] + "/")
+    assert trained["policy.track_model_path"].startswith(stage1_flags["output_dir"] + "/")
     evaluated = flag_values(evaluate.split())
     expected_eval = flag_values([*profile.eval_policy_flags, f"--env.image_size={profile.image_size}",
                                  f"--env.episode_length={profile.episode_length}", f"--seed={EVAL_SEED_START}",
