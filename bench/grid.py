@@ -32,7 +32,7 @@ from bench.eval_episodes import STEPS_FILE
 from bench.moe_cost import NO_AUX_PRESETS, TABLE2_PRESETS
 from bench.track_error import HELDOUT_RECORD_SEED, TRACK_ERROR_FILE, cell_summary
 from lerobot_mate.presets import preset_path
-from lerobot_mate.training_runs import finished_run_message
+from lerobot_mate.training_runs import last_checkpoint_step
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -723,15 +723,14 @@ class Grid:
     def train(self, policy_type: str, dataset: Path, output_dir: Path, steps: int, profile: Profile, seed: int, flags,
               save_freq: int | None = None) -> tuple[Path, float]:  # fmt: skip
         """Train with ``lerobot-train`` (or reuse the finished run); returns its last checkpoint and its wall
-        seconds. An interrupted run resumes from its last checkpoint, and its seconds then add the time from the
-        first launch to that checkpoint (the steps after it are trained again)."""
+        seconds. An interrupted run resumes from its last checkpoint, and its seconds then add each earlier launch's
+        time to its last checkpoint (the steps after it are trained again). ``<run>_launched.json`` keeps what that
+        needs: when the current launch started and the seconds of the launches before it."""
         checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
         timing = output_dir.parent / f"{output_dir.name}_seconds.json"
         launched = output_dir.parent / f"{output_dir.name}_launched.json"
         if checkpoint.is_dir() and timing.is_file():
             return checkpoint, json.loads(timing.read_text())["seconds"]
-        if output_dir.exists() and (finished := finished_run_message(output_dir, steps)):  # resuming would train nothing
-            raise FileExistsError(f"{finished} Its wall time was not recorded: remove {output_dir} to retrain.")
         if output_dir.exists():  # an interrupted run: LeRobot refuses an existing output_dir
             resume = checkpoint / "train_config.json"
             if not resume.is_file():
@@ -739,11 +738,16 @@ class Grid:
             if not launched.is_file():
                 raise FileExistsError(f"{output_dir} is an interrupted run whose launch time was not recorded "
                                       f"({launched.name}), so its training time cannot be measured: remove it to retrain.")  # fmt: skip
-            earlier = resume.stat().st_mtime - json.loads(launched.read_text())["launched"]
+            launch = json.loads(launched.read_text())  # a record without earlier_seconds is of a first launch
+            before_this_launch = launch.get("earlier_seconds", 0.0)
+            earlier = before_this_launch + resume.stat().st_mtime - launch["launched"]
+            if (last_checkpoint_step(output_dir) or 0) >= steps:  # stopped after its last step, before its seconds
+                resumed = before_this_launch > 0
+                timing.write_text(json.dumps({"seconds": earlier, "resumed": resumed, "from_checkpoint_time": True}))
+                return checkpoint, earlier
             cmd = [str(BIN / "lerobot-train"), f"--config_path={resume}", "--resume=true"]
         else:
             output_dir.parent.mkdir(parents=True, exist_ok=True)
-            launched.write_text(json.dumps({"launched": time.time()}))
             earlier = 0.0
             cmd = [
                 str(BIN / "lerobot-train"), f"--policy.type={policy_type}", "--policy.device=cpu",
@@ -752,6 +756,7 @@ class Grid:
                 "--num_workers=2", f"--save_freq={save_freq or max(1, steps // 4)}", f"--log_freq={max(1, steps // 20)}",
                 f"--seed={seed}", "--wandb.enable=false", *flags,
             ]  # fmt: skip
+        launched.write_text(json.dumps({"launched": time.time(), "earlier_seconds": earlier}))
         started = time.perf_counter()
         self._run(cmd, output_dir.parent / f"{output_dir.name}.log", append=earlier > 0)
         seconds = earlier + time.perf_counter() - started

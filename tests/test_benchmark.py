@@ -519,3 +519,11 @@ def test_an_interrupted_training_resumes_and_its_seconds_include_the_part_before
     assert before > 0 and seconds == pytest.approx(before + resumed_part, abs=0.5)
     log = (out.parent / "train.log").read_text()  # both launches' output, the first not overwritten
     assert log.count("Start offline training") == 2
+
+    # stopped after its last step but before its seconds were written: timed to its last checkpoint (both launches,
+    # less the exit after it), not retrained
+    timing.unlink()
+    assert before + 0.5 * resumed_part < grid.train("mate", demos, out, steps, profile, 0, [], save_freq=1)[1] <= seconds
+    record = json.loads(timing.read_text())
+    assert (record["resumed"], record["from_checkpoint_time"]) == (True, True)
+    assert (out.parent / "train.log").read_text().count("Start offline training") == 2
