@@ -3,7 +3,7 @@
 ``lerobot-train --resume=true`` on a run whose last checkpoint already reached ``--steps`` trains nothing,
 saves nothing and exits 0 (its loop is ``for _ in range(step, cfg.steps)``, lerobot 0.4.4
 ``scripts/lerobot_train.py``). We cannot change lerobot-train, so our tools that resume (the benchmark
-grid) ask :func:`finished_run_message` first, and both policies call :func:`warn_if_resuming_a_finished_run`
+grid) check :func:`last_checkpoint_step` first, and both policies call :func:`warn_if_resuming_a_finished_run`
 when LeRobot builds them from a checkpoint, so a plain ``lerobot-train --resume=true`` says so in its log.
 """
 
